@@ -1,0 +1,298 @@
+"""One simulated visuotactile world: `reset(rng) -> State`, `step(state, action) -> State`.
+
+The world is pure and jit-able; batching, episode length and auto-reset are wrappers (`wrappers.py`).
+A control step reads top to bottom like the robot:
+
+  1. sanitise the action (non-finite values are zeroed and counted), clip it to the per-step maximum,
+  2. move the Cartesian target by the relative end-effector delta (EE frame: the hand's yaw),
+  3. track the target with the hand's position actuators over `substeps` physics steps,
+  4. mark a world whose simulation diverged as failed (its last finite state is kept),
+  5. read the AnySkin pad and render the wrist camera, compute reward and success.
+
+Units: metres, radians, seconds; tactile in µT after the per-reset baseline is subtracted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+from mujoco.mjx.warp import render_context as mjx_render_context
+
+from vital_jax.envs import tactile
+from vital_jax.envs.tasks import Task
+from vital_jax.envs.world import build_model, semantic_table
+
+HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
+SKIN_JOINTS = ("hand/skin_normal", "hand/skin_shear_x", "hand/skin_shear_z", "hand/skin_tilt_x", "hand/skin_tilt_z")
+FINGER_JOINTS = ("hand/left_finger", "hand/right_finger")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Everything that shapes a world. Fresh instances come from `env_preset`; override with `replace`.
+
+    Attributes:
+      impl: MJX physics backend, "warp" (default: faster here and closest to MuJoCo C) or "jax".
+      image_size: side of the square wrist images, pixels.
+      render_depth: also return `wrist_depth` (metres along the optical axis).
+      control_hz: control rate; 6 for policies (as on the robot), 30 for experts.
+      max_speed: largest end-effector speed an action may ask for, m/s per axis; the per-step maximum
+        translation is max_speed / control_hz.
+      max_yaw_speed: largest yaw rate, rad/s.
+      max_lead: the Cartesian target never leads the measured hand by more than this, metres (anti-windup:
+        a blocked plug presses with at most kp * max_lead).
+      workspace_low, workspace_high: bounds of the target, world frame, metres.
+      gripper_open, gripper_closed: finger joint targets, metres.
+      success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
+      tactile: sensor noise and drift.
+      naconmax_per_world, njmax: contact and constraint buffers (warp).
+      max_qvel: a world whose |qvel| exceeds this (or becomes non-finite) has diverged.
+    """
+
+    impl: str = "warp"
+    image_size: int = 128
+    render_depth: bool = True
+    control_hz: float = 6.0
+    max_speed: float = 0.06
+    max_yaw_speed: float = 0.5
+    max_lead: float = 0.008
+    workspace_low: tuple[float, float, float] = (-0.3, -0.3, 0.1)
+    workspace_high: tuple[float, float, float] = (0.3, 0.3, 0.45)
+    gripper_open: float = 0.03
+    gripper_closed: float = 0.0
+    success_bonus: float = 10.0
+    dense_scale: float = 10.0
+    tactile: tactile.TactileConfig = tactile.TactileConfig()
+    naconmax_per_world: int = 48
+    njmax: int = 256
+    max_qvel: float = 100.0
+
+
+def env_preset(name: str) -> EnvConfig:
+    """Returns a fresh EnvConfig: "cpu" (64 px wrist images) or "paper" (128 px, as in the paper)."""
+    if name == "cpu":
+        return EnvConfig(image_size=64)
+    if name == "paper":
+        return EnvConfig(image_size=128)
+    raise ValueError(f"unknown env preset {name!r}; known: cpu, paper")
+
+
+@struct.dataclass
+class State:
+    """One world (or a batch, with a leading axis on every leaf).
+
+    `obs` holds tactile float32 (15,), privileged (a dict of float32 poses, never given to policies by
+    default) and, once rendered by the batch, wrist_rgb uint8 (H, W, 3), wrist_seg int32 (H, W) and
+    wrist_depth float32 (H, W). info holds terminated / truncated / failed flags, the Cartesian target,
+    the tactile baseline and drift, the step count and the world's rng."""
+
+    data: mjx.Data
+    obs: dict[str, Any]
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict[str, jax.Array]
+    info: dict[str, Any]
+
+
+class VisuotactileEnv:
+    """A task's world on MJX. `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
+
+    def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1):
+        if config.impl not in ("jax", "warp"):
+            raise ValueError(f"EnvConfig.impl must be 'jax' or 'warp', got {config.impl!r}")
+        self.task, self.config, self.num_worlds = task, config, num_worlds
+        self.mj_model = build_model(task.world)
+        m = self.mj_model
+        self.substeps = int(round(1.0 / (config.control_hz * m.opt.timestep)))
+        if abs(self.substeps * m.opt.timestep * config.control_hz - 1.0) > 1e-3:
+            raise ValueError(f"control_hz={config.control_hz} is not a whole number of {m.opt.timestep:.5f} s steps")
+        self.ctrl_dt = self.substeps * m.opt.timestep
+        self.action_size = 5 if task.gripper_action else 4
+        self._hand_qadr = np.array([m.joint(j).qposadr[0] for j in HAND_JOINTS])
+        self._skin_qadr = np.array([m.joint(j).qposadr[0] for j in SKIN_JOINTS])
+        self._hand_vadr = np.array([m.joint(j).dofadr[0] for j in HAND_JOINTS])
+        self._hand_origin = m.body("hand/hand").pos.copy()
+        self._ee_site = m.site("hand/ee").id
+        self._semantic = jnp.asarray(semantic_table(m))
+        self._init_qpos = jnp.asarray(self._settled_qpos())
+        self.mjx_model = mjx.put_model(m, impl=config.impl)
+        self._render_model = self.mjx_model if config.impl == "warp" else mjx.put_model(m, impl="warp")
+        self._render_context = mjx.create_render_context(
+            mjm=m, nworld=num_worlds, cam_res=(config.image_size, config.image_size), use_textures=True,
+            use_shadows=False, render_rgb=True, render_depth=config.render_depth, render_seg=True,
+            cam_active=[m.camera(i).name == "hand/wrist" for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2])
+        warp_rc = mjx_render_context.get(self._render_context.pytree())
+        camera = m.camera("hand/wrist").id
+        self._pixel_adr = {"rgb": int(warp_rc.rgb_adr.numpy()[camera]), "seg": int(warp_rc.seg_adr.numpy()[camera]),
+                           "depth": int(warp_rc.depth_adr.numpy()[camera])}
+
+    # ---- construction helpers (host side, once) -------------------------------------------------------------
+
+    def _settled_qpos(self) -> np.ndarray:
+        """qpos with the fingers at the start command and the skin sagged under the tool's weight (MuJoCo C)."""
+        m = self.mj_model
+        d = mujoco.MjData(m)
+        d.ctrl[m.actuator("hand/gripper").id] = self._gripper_target(self.task.gripper_start)
+        for adr in (m.joint(j).qposadr[0] for j in FINGER_JOINTS):
+            d.qpos[adr] = d.ctrl[m.actuator("hand/gripper").id]
+        for _ in range(int(1.0 / m.opt.timestep)):
+            mujoco.mj_step(m, d)
+        qpos = d.qpos.copy()
+        qpos[self._hand_qadr] = 0.0
+        return qpos
+
+    def _gripper_target(self, command):
+        """Finger joint target (m) for a gripper command in [0 (open), 1 (closed)]."""
+        c = self.config
+        return c.gripper_open + (c.gripper_closed - c.gripper_open) * command
+
+    # ---- the world ------------------------------------------------------------------------------------------
+
+    def reset(self, rng: jax.Array) -> State:
+        """Returns a new world with the hand at a random point of the task's start region."""
+        rng, k_pos, k_yaw, k_base, k_obs = jax.random.split(rng, 5)
+        target = jnp.asarray(self.task.world.target_pos)
+        half = jnp.asarray(self.task.start_half_extent)
+        ee = target + jnp.asarray(self.task.start_offset) + jax.random.uniform(k_pos, (3,), minval=-half, maxval=half)
+        yaw = jax.random.uniform(k_yaw, (), minval=-self.task.start_yaw, maxval=self.task.start_yaw)
+        ee_target = jnp.concatenate([ee, yaw[None]])
+        qpos = self._init_qpos.at[self._hand_qadr].set(self._joint_targets(ee_target))
+        data = self._make_data(qpos, ee_target)
+        data = mjx.forward(self.mjx_model, data)
+        drift = jnp.zeros(tactile.NUM_READINGS, jnp.float32)
+        skin = qpos[self._skin_qadr]
+        readings = jax.vmap(lambda k: tactile.read(k, skin, drift, self.config.tactile))(
+            jax.random.split(k_base, self.config.tactile.num_baseline_readings))
+        info = {"rng": rng, "ee_target": ee_target, "tactile_baseline": tactile.baseline(readings),
+                "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
+                "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32)}
+        metrics = {"success": jnp.array(0.0), "reward_success": jnp.array(0.0), "reward_distance": jnp.array(0.0),
+                   "bad_actions": jnp.array(0.0), "diverged": jnp.array(0.0)}
+        state = State(data=data, obs={}, reward=jnp.array(0.0), done=jnp.array(False), metrics=metrics, info=info)
+        return self._score(state, k_obs)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """Applies one relative EE action (dx, dy, dz in m, dyaw in rad[, gripper in 0..1]) for 1/control_hz s."""
+        if action.shape != (self.action_size,):
+            raise ValueError(f"action must have shape ({self.action_size},) for task {self.task.name!r}, "
+                             f"got {action.shape}")
+        c = self.config
+        bad = ~jnp.all(jnp.isfinite(action))
+        action = jnp.where(bad, 0.0, action)
+        max_step = jnp.array([c.max_speed] * 3 + [c.max_yaw_speed]) / c.control_hz
+        delta = jnp.clip(action[:4], -max_step, max_step)
+        ee_target = self._move_target(state.info["ee_target"], state.data, delta)
+        ctrl = state.data.ctrl.at[:4].set(self._joint_targets(ee_target))
+        if self.task.gripper_action:
+            ctrl = ctrl.at[4].set(self._gripper_target(jnp.clip(action[4], 0.0, 1.0)))
+        data = state.data.replace(ctrl=ctrl)
+        data = jax.lax.fori_loop(0, self.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+        diverged = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.abs(data.qvel) < c.max_qvel))
+        data = data.where(diverged, state.data)
+        rng, k_drift, k_obs = jax.random.split(state.info["rng"], 3)
+        info = {**state.info, "rng": rng, "ee_target": ee_target, "failed": state.info["failed"] | diverged,
+                "steps": state.info["steps"] + 1,
+                "tactile_drift": tactile.drift_step(k_drift, state.info["tactile_drift"], self.ctrl_dt, c.tactile)}
+        metrics = {**state.metrics, "bad_actions": state.metrics["bad_actions"] + bad,
+                   "diverged": state.metrics["diverged"] + diverged}
+        return self._score(state.replace(data=data, info=info, metrics=metrics), k_obs)
+
+    # ---- pieces ---------------------------------------------------------------------------------------------
+
+    def _make_data(self, qpos: jax.Array, ee_target: jax.Array) -> mjx.Data:
+        if self.config.impl == "warp":
+            data = mjx.make_data(self.mj_model, impl="warp", naconmax=self.config.naconmax_per_world * self.num_worlds,
+                                 njmax=self.config.njmax)
+        else:
+            data = mjx.make_data(self.mj_model, impl="jax")
+        ctrl = jnp.zeros(self.mj_model.nu).at[:4].set(self._joint_targets(ee_target))
+        ctrl = ctrl.at[4].set(self._gripper_target(self.task.gripper_start))
+        return data.replace(qpos=qpos, ctrl=ctrl)
+
+    def _joint_targets(self, ee_target: jax.Array) -> jax.Array:
+        """Hand joint targets from an EE target (x, y, z, yaw) in the world frame."""
+        return ee_target - jnp.concatenate([jnp.asarray(self._hand_origin), jnp.zeros(1)])
+
+    def ee_pose(self, data: mjx.Data) -> jax.Array:
+        """Measured EE pose (x, y, z in m, yaw in rad), world frame."""
+        return jnp.concatenate([data.site_xpos[self._ee_site], data.qpos[self._hand_qadr[3:]]])
+
+    def _move_target(self, ee_target: jax.Array, data: mjx.Data, delta: jax.Array) -> jax.Array:
+        """Moves the Cartesian target by an EE-frame delta, keeping it within max_lead of the hand."""
+        c = self.config
+        yaw = ee_target[3]
+        cos, sin = jnp.cos(yaw), jnp.sin(yaw)
+        world_delta = jnp.array([cos * delta[0] - sin * delta[1], sin * delta[0] + cos * delta[1], delta[2], delta[3]])
+        measured = self.ee_pose(data)
+        lead = jnp.array([c.max_lead] * 3 + [c.max_lead * 10.0])  # 8 mm, and 0.08 rad for yaw
+        target = jnp.clip(ee_target + world_delta, measured - lead, measured + lead)
+        low = jnp.concatenate([jnp.asarray(c.workspace_low), jnp.array([-jnp.pi])])
+        high = jnp.concatenate([jnp.asarray(c.workspace_high), jnp.array([jnp.pi])])
+        return jnp.clip(target, low, high)
+
+    def _score(self, state: State, rng: jax.Array) -> State:
+        """Reads the skin and the privileged poses, and scores the state (the cameras come from `render`)."""
+        c = self.config
+        data = state.data
+        raw = tactile.read(rng, data.qpos[self._skin_qadr], state.info["tactile_drift"], c.tactile)
+        privileged = self.task.privileged(self.mj_model, data)
+        privileged = {**privileged, "ee_pose": self.ee_pose(data)}
+        success = self.task.success(self.mj_model, data, privileged)
+        distance = jnp.sum(jnp.abs(privileged["tool_pos"] - privileged["goal_pos"]))
+        reward_success = c.success_bonus * success
+        reward_distance = -c.dense_scale * distance
+        obs = {**state.obs, "tactile": (raw - state.info["tactile_baseline"]).astype(jnp.float32),
+               "privileged": jax.tree.map(lambda x: x.astype(jnp.float32), privileged)}
+        terminated = success | state.info["failed"]
+        info = {**state.info, "terminated": terminated}
+        metrics = {**state.metrics, "success": success.astype(jnp.float32), "reward_success": reward_success,
+                   "reward_distance": reward_distance}
+        return state.replace(obs=obs, reward=reward_success + reward_distance, done=terminated, info=info,
+                             metrics=metrics)
+
+    def render(self, data: mjx.Data) -> dict[str, jax.Array]:
+        """Renders the wrist camera of a batch of `num_worlds` worlds (data with a leading batch axis).
+
+        Returns wrist_rgb uint8 (B, H, W, 3), wrist_seg int32 Semantic classes (B, H, W) and, with
+        render_depth, wrist_depth float32 (B, H, W) in metres. The Warp renderer owns per-world buffers sized
+        at construction, so it runs on the whole batch outside `jax.vmap` (the `Batched` wrapper calls it).
+        """
+        size = self.config.image_size
+        render_data = data if self.config.impl == "warp" else self._to_render_data(data)
+        rc = self._render_context.pytree()
+        render_data = mjx.refit_bvh(self._render_model, render_data, rc)
+        rgb, depth, seg, _ = mjx.render_with_segmentation(self._render_model, render_data, rc)
+        n, adr = size * size, self._pixel_adr
+        packed = rgb[:, adr["rgb"]: adr["rgb"] + n].reshape(-1, size, size)
+        wrist_rgb = jnp.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF], axis=-1).astype(jnp.uint8)
+        geom = seg[:, adr["seg"]: adr["seg"] + n, 0].reshape(-1, size, size)
+        geom = jnp.where(geom < 0, self.mj_model.ngeom, geom)
+        out = {"wrist_rgb": wrist_rgb, "wrist_seg": self._semantic[geom]}
+        if self.config.render_depth:
+            out["wrist_depth"] = depth[:, adr["depth"]: adr["depth"] + n].reshape(-1, size, size)
+        return out
+
+    def _to_render_data(self, data: mjx.Data) -> mjx.Data:
+        """A batch of Warp Data carrying the poses of a batch of pure-JAX Data (the renderer runs on Warp only).
+
+        The scene's lights hang from the world body, so their poses are the model's constants.
+        """
+        d = mujoco.MjData(self.mj_model)
+        mujoco.mj_forward(self.mj_model, d)
+        lights = {"light_xpos": jnp.asarray(d.light_xpos), "light_xdir": jnp.asarray(d.light_xdir)}
+        fields = ("qpos", "xpos", "xmat", "xquat", "geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "site_xpos",
+                  "site_xmat")
+
+        def one(world):
+            warp = mjx.make_data(self.mj_model, impl="warp", naconmax=self.num_worlds, njmax=1)
+            warp = warp.replace(**{f: getattr(world, f) for f in fields})
+            return warp.tree_replace({f"_impl.{k}": v for k, v in lights.items()})
+
+        return jax.vmap(one)(data)
