@@ -6,7 +6,6 @@ import functools
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
@@ -15,7 +14,6 @@ from vital_jax.envs import tactile
 
 HAND_XML = Path(__file__).parents[1] / "assets" / "hand.xml"
 SKIN_JOINTS = ("skin_normal", "skin_shear_x", "skin_shear_z", "skin_tilt_x", "skin_tilt_z")
-PAD_FACE_Y = -0.0015  # pad-frame y of the pad's inner face (half thickness of the skin_pad box), m
 SETTLE_S = 1.5  # simulated seconds for a press to settle
 
 # Jitted once here: eager jax compiles every primitive separately, which is slower on a small machine.
@@ -49,12 +47,13 @@ def _press(force: float, x_offset: float = 0.0) -> np.ndarray:
 
     The hand is held by its position actuators at ctrl = 0 (initial pose, fingers closed). The force is
     applied at the pad's centre of mass together with the torque (point - com) x force, i.e. as a force at
-    that point of the face, and is re-applied every step so it follows the pad.
+    that point of the face; it is re-applied every step along the pad's normal, following the pad.
     """
     model = _model()
     data = mujoco.MjData(model)
     pad = model.body("skin_pad").id
-    local_point = np.array([x_offset, PAD_FACE_Y, 0.0])
+    face_y = -model.geom_size[model.geom("skin_pad").id][1]  # the inner face, pad frame
+    local_point = np.array([x_offset, face_y, 0.0])
     mujoco.mj_forward(model, data)
     for _ in range(int(round(SETTLE_S / model.opt.timestep))):
         rot = data.xmat[pad].reshape(3, 3)

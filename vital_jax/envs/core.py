@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 from flax import struct
 from mujoco import mjx
+from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 from mujoco.mjx.warp import render_context as mjx_render_context
 
 from vital_jax.envs import tactile
@@ -63,7 +64,7 @@ class EnvConfig:
     max_speed: float = 0.06
     max_yaw_speed: float = 0.5
     max_lead: float = 0.008
-    workspace_low: tuple[float, float, float] = (-0.3, -0.3, 0.1)
+    workspace_low: tuple[float, float, float] = (-0.3, -0.3, 0.085)
     workspace_high: tuple[float, float, float] = (0.3, 0.3, 0.45)
     gripper_open: float = 0.03
     gripper_closed: float = 0.0
@@ -123,6 +124,10 @@ class VisuotactileEnv:
         self._semantic = jnp.asarray(semantic_table(m))
         self._init_qpos = jnp.asarray(self._settled_qpos())
         self.mjx_model = mjx.put_model(m, impl=config.impl)
+        if config.impl == "warp":
+            # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
+            self.mjx_model = self.mjx_model.tree_replace(
+                {"opt._impl.warn_overflow": int(OverflowType.ALL) & ~int(OverflowType.ITERATIONS)})
         self._render_model = self.mjx_model if config.impl == "warp" else mjx.put_model(m, impl="warp")
         self._render_context = mjx.create_render_context(
             mjm=m, nworld=num_worlds, cam_res=(config.image_size, config.image_size), use_textures=True,
@@ -132,6 +137,13 @@ class VisuotactileEnv:
         camera = m.camera("hand/wrist").id
         self._pixel_adr = {"rgb": int(warp_rc.rgb_adr.numpy()[camera]), "seg": int(warp_rc.seg_adr.numpy()[camera]),
                            "depth": int(warp_rc.depth_adr.numpy()[camera])}
+
+    def wrist_intrinsics(self) -> dict[str, float]:
+        """Pinhole intrinsics of the wrist camera in pixels: fx, fy, cx, cy, width, height."""
+        size = self.config.image_size
+        fovy = np.deg2rad(self.mj_model.cam_fovy[self.mj_model.camera("hand/wrist").id])
+        focal = 0.5 * size / np.tan(0.5 * fovy)
+        return {"fx": focal, "fy": focal, "cx": 0.5 * size, "cy": 0.5 * size, "width": size, "height": size}
 
     # ---- construction helpers (host side, once) -------------------------------------------------------------
 

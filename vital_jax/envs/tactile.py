@@ -48,6 +48,13 @@ class SkinGeometry:
     chip_plane_y: finger-frame y of the magnetometer plane, behind the elastomer (inside the finger).
     chip_spacing: (x, z) distance of the outer chips from the centre chip, which sits behind the pad
         centre. Chip order: centre, +x, -x, +z, -z.
+
+    Defaults: a 5 x 5 grid over 14.4 x 16.8 mm of the 18 x 22 mm face; every chip sits right behind a
+    dipole (outer chips two pitches out), so each chip mostly sees its nearest dipoles. At rest the
+    chips are 4.5 mm behind the dipole plane (2 mm at the 2.5 mm skin_normal limit). The moment gives
+    about 300 µT of baseline-subtracted |B| (all 15 axes) for a 3 N centre press, i.e. 1 mm of
+    compression at hand.xml's 3000 N/m, and about 30 µT for 0.5 N. The layout is symmetric under
+    x -> -x and z -> -z (the +x and -x chips, and the +z and -z chips, swap).
     """
 
     pad_rest_pos: tuple[float, float, float] = (0.0, -0.0015, -0.022)

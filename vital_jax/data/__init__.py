@@ -1,0 +1,1 @@
+"""Episodes on disk (the simple format of the simulator issue; the data issue grows it)."""

@@ -1,0 +1,127 @@
+"""Scripted demonstrators that read the privileged state and act like a teleoperator.
+
+Each expert is a pure function `act(obs, expert_state) -> (action, expert_state)` on one world (vmap it),
+producing the same relative EE actions a policy produces. Teleoperation is imitated with three habits:
+per-step Gaussian jitter, an episode-wide gain above or below 1 (small overshoots and undershoots), and
+brief hesitations (a few steps of no motion, started at random). Experts are meant to run at 30 Hz.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from vital_jax.envs.core import VisuotactileEnv
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertConfig:
+    """Teleoperation habits. Lengths in metres.
+
+    jitter_std: per-step Gaussian noise on the translation command.
+    gain_range: the episode's gain on the corrective motion is uniform in this range (>1: overshoots).
+    hesitation_prob: probability per step of starting a hesitation of 3 to `hesitation_steps` steps.
+    """
+
+    jitter_std: float = 0.0002
+    gain_range: tuple[float, float] = (0.8, 1.3)
+    hesitation_prob: float = 0.015
+    hesitation_steps: int = 8
+
+
+@struct.dataclass
+class ExpertState:
+    rng: jax.Array
+    gain: jax.Array
+    pause: jax.Array  # steps of hesitation left
+    phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
+    timer: jax.Array  # steps spent in the phase
+
+
+def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
+    rng, k = jax.random.split(rng)
+    gain = jax.random.uniform(k, (), minval=config.gain_range[0], maxval=config.gain_range[1])
+    zero = jnp.array(0, jnp.int32)
+    return ExpertState(rng=rng, gain=gain, pause=zero, phase=zero, timer=zero)
+
+
+def _to_ee_frame(world_delta: jax.Array, yaw: jax.Array) -> jax.Array:
+    """Rotates a world-frame (dx, dy, dz) into the EE frame of a hand at `yaw`."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.array([c * world_delta[0] + s * world_delta[1], -s * world_delta[0] + c * world_delta[1],
+                      world_delta[2]])
+
+
+def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: ExpertState, config: ExpertConfig):
+    """Applies gain, jitter and hesitation to a world-frame translation; returns the EE-frame action (4,)."""
+    rng, k_noise, k_start, k_len = jax.random.split(state.rng, 4)
+    start = (state.pause == 0) & (jax.random.uniform(k_start) < config.hesitation_prob)
+    pause = jnp.where(start, jax.random.randint(k_len, (), 3, config.hesitation_steps + 1), state.pause)
+    moving = pause == 0
+    xyz = state.gain * action_xyz + config.jitter_std * jax.random.normal(k_noise, (3,))
+    action = jnp.concatenate([_to_ee_frame(xyz, yaw), dyaw[None]]) * moving
+    return action, state.replace(rng=rng, pause=jnp.maximum(pause - 1, 0))
+
+
+def usb_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+    """Aligns the plug over the port, descends, and pushes it home with small lateral corrections."""
+    step = env.config.max_speed / env.config.control_hz
+
+    def act(obs, state: ExpertState):
+        p = obs["privileged"]
+        tip, bottom, ee = p["tool_pos"], p["goal_pos"], p["ee_pose"]
+        entrance_z = bottom[2] + 0.012
+        xy_err = bottom[:2] - tip[:2]
+        aligned = jnp.linalg.norm(xy_err) < 0.0006
+        # Hover 6 mm above the entrance until aligned, then go down to (and press 3 mm past) the bottom.
+        z_goal = jnp.where(aligned | (tip[2] < entrance_z), bottom[2] - 0.003, entrance_z + 0.006)
+        z_err = z_goal - tip[2]
+        inside = tip[2] < entrance_z + 0.001
+        z_speed = jnp.where(inside | (tip[2] < entrance_z + 0.01), 0.4 * step, step)
+        xyz = jnp.concatenate([jnp.clip(0.7 * xy_err, -step, step), jnp.clip(z_err, -z_speed, z_speed)[None]])
+        dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
+        action, state = _teleop(xyz, dyaw, ee[3], state, config)
+        return action, state
+
+    return act
+
+
+def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+    """Opens, aligns over the block, descends to grasp height, closes, waits, lifts."""
+    step = env.config.max_speed / env.config.control_hz
+    pad_below_ee = 0.069  # hand.xml: the pads' centres sit 6.9 cm below the ee site
+    close_steps = int(0.5 * env.config.control_hz)
+
+    def act(obs, state: ExpertState):
+        p = obs["privileged"]
+        block, goal, ee = p["tool_pos"], p["goal_pos"], p["ee_pose"]
+        pads = ee[:3] - jnp.array([0.0, 0.0, pad_below_ee])
+        xy_err = block[:2] - pads[:2]
+        hover_z = block[2] + 0.04
+        z_goal = jnp.select([state.phase == 0, state.phase <= 2], [hover_z, block[2]], goal[2] + 0.01)
+        xy_gain = jnp.where(state.phase <= 1, 0.7, 0.0)
+        xyz = jnp.concatenate([jnp.clip(xy_gain * xy_err, -step, step),
+                               jnp.clip(z_goal - pads[2], -step, step)[None]])
+        xyz = jnp.where(state.phase == 2, jnp.zeros(3), xyz)
+        advance = jnp.select(
+            [state.phase == 0, state.phase == 1, state.phase == 2],
+            [(jnp.linalg.norm(xy_err) < 0.002) & (jnp.abs(hover_z - pads[2]) < 0.01),
+             jnp.abs(block[2] - pads[2]) < 0.002, state.timer >= close_steps], False)
+        dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
+        action, state = _teleop(xyz, dyaw, ee[3], state, config)
+        gripper = (state.phase >= 2).astype(jnp.float32)
+        state = state.replace(phase=state.phase + advance, timer=jnp.where(advance, 0, state.timer + 1))
+        return jnp.concatenate([action, gripper[None]]), state
+
+    return act
+
+
+EXPERTS = {"usb": usb_expert, "pick": pick_expert}
+
+
+def make_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+    """Returns the one-world expert policy of env's task."""
+    return EXPERTS[env.task.name](env, config)
