@@ -20,7 +20,7 @@ train: install
 	$(PY) experiments/show.py --task $(TASK) --out $(RUN)/show
 
 test: install
-	$(PY) -m pytest
+	$(PY) -m pytest -q
 
 bench: install
 	$(PY) experiments/bench_env.py --task $(TASK) --json $(RUN)/bench_env.json

@@ -9,10 +9,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import warp as wp  # noqa: E402
-
-wp.config.quiet = True
-
 from vital_jax.envs import Batched, env_preset, experts, make_env  # noqa: E402
 
 EXPERT_HZ = 30.0

@@ -26,7 +26,12 @@ from mujoco import mjx
 from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 from mujoco.mjx.warp import render_context as mjx_render_context
 
+import warp as wp
+
 from vital_jax.envs import tactile
+
+# Warp logs every kernel module it loads; keep warnings, drop the chatter.
+wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
 from vital_jax.envs.tasks import Task
 from vital_jax.envs.world import build_model, semantic_table
 
@@ -63,7 +68,7 @@ class EnvConfig:
     control_hz: float = 6.0
     max_speed: float = 0.06
     max_yaw_speed: float = 0.5
-    max_lead: float = 0.008
+    max_lead: float = 0.012
     workspace_low: tuple[float, float, float] = (-0.3, -0.3, 0.085)
     workspace_high: tuple[float, float, float] = (0.3, 0.3, 0.45)
     gripper_open: float = 0.03
@@ -243,7 +248,7 @@ class VisuotactileEnv:
         cos, sin = jnp.cos(yaw), jnp.sin(yaw)
         world_delta = jnp.array([cos * delta[0] - sin * delta[1], sin * delta[0] + cos * delta[1], delta[2], delta[3]])
         measured = self.ee_pose(data)
-        lead = jnp.array([c.max_lead] * 3 + [c.max_lead * 10.0])  # 8 mm, and 0.08 rad for yaw
+        lead = jnp.array([c.max_lead] * 3 + [c.max_lead * 10.0])  # 12 mm, and 0.12 rad for yaw
         target = jnp.clip(ee_target + world_delta, measured - lead, measured + lead)
         low = jnp.concatenate([jnp.asarray(c.workspace_low), jnp.array([-jnp.pi])])
         high = jnp.concatenate([jnp.asarray(c.workspace_high), jnp.array([jnp.pi])])

@@ -23,6 +23,9 @@ class ExpertConfig:
 
     jitter_std: per-step Gaussian noise on the translation command.
     gain_range: the episode's gain on the corrective motion is uniform in this range (>1: overshoots).
+    align_range: the lateral error (m) at which the operator judges the tool aligned and starts to descend,
+      uniform per episode; above the task's clearance the tool lands on the rim first and is slid in by
+      feel (this is where the tactile signal comes from).
     hesitation_prob: probability per step of starting a hesitation of 3 to `hesitation_steps` steps.
     """
 
@@ -30,22 +33,25 @@ class ExpertConfig:
     gain_range: tuple[float, float] = (0.8, 1.3)
     hesitation_prob: float = 0.015
     hesitation_steps: int = 8
+    align_range: tuple[float, float] = (0.0003, 0.0015)
 
 
 @struct.dataclass
 class ExpertState:
     rng: jax.Array
     gain: jax.Array
+    align: jax.Array  # lateral error judged as aligned, m
     pause: jax.Array  # steps of hesitation left
     phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
     timer: jax.Array  # steps spent in the phase
 
 
 def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
-    rng, k = jax.random.split(rng)
-    gain = jax.random.uniform(k, (), minval=config.gain_range[0], maxval=config.gain_range[1])
+    rng, k_gain, k_align = jax.random.split(rng, 3)
+    gain = jax.random.uniform(k_gain, (), minval=config.gain_range[0], maxval=config.gain_range[1])
+    align = jax.random.uniform(k_align, (), minval=config.align_range[0], maxval=config.align_range[1])
     zero = jnp.array(0, jnp.int32)
-    return ExpertState(rng=rng, gain=gain, pause=zero, phase=zero, timer=zero)
+    return ExpertState(rng=rng, gain=gain, align=align, pause=zero, phase=zero, timer=zero)
 
 
 def _to_ee_frame(world_delta: jax.Array, yaw: jax.Array) -> jax.Array:
@@ -67,24 +73,29 @@ def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: Exper
 
 
 def usb_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
-    """Aligns the plug over the port, descends, and pushes it home with small lateral corrections."""
+    """Aligns the plug over the port by eye, descends, and, when the skin feels the rim, stops pushing and
+    slides the plug sideways until it drops in; then pushes it home."""
     step = env.config.max_speed / env.config.control_hz
+    feel = 5.0 * env.config.tactile.noise_std  # µT: a touch the operator notices
 
     def act(obs, state: ExpertState):
         p = obs["privileged"]
         tip, bottom, ee = p["tool_pos"], p["goal_pos"], p["ee_pose"]
         entrance_z = bottom[2] + 0.012
         xy_err = bottom[:2] - tip[:2]
-        aligned = jnp.linalg.norm(xy_err) < 0.0006
+        aligned = jnp.linalg.norm(xy_err) < state.align
+        touching = jnp.max(jnp.abs(obs["tactile"])) > feel
         # Hover 6 mm above the entrance until aligned, then go down to (and press 3 mm past) the bottom.
         z_goal = jnp.where(aligned | (tip[2] < entrance_z), bottom[2] - 0.003, entrance_z + 0.006)
-        z_err = z_goal - tip[2]
-        inside = tip[2] < entrance_z + 0.001
-        z_speed = jnp.where(inside | (tip[2] < entrance_z + 0.01), 0.4 * step, step)
-        xyz = jnp.concatenate([jnp.clip(0.7 * xy_err, -step, step), jnp.clip(z_err, -z_speed, z_speed)[None]])
+        near = tip[2] < entrance_z + 0.01
+        z_cmd = jnp.clip(z_goal - tip[2], -jnp.where(near, 0.4 * step, step), step)
+        # Descending, the operator holds x-y still; feeling the rim, they stop pushing and slide.
+        rim = touching & (tip[2] > entrance_z - 0.002)
+        xy_gain = jnp.where(aligned & ~rim, 0.0, 0.7)
+        z_cmd = jnp.where(rim, 0.0, z_cmd)
+        xyz = jnp.concatenate([jnp.clip(xy_gain * xy_err, -step, step), z_cmd[None]])
         dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
-        action, state = _teleop(xyz, dyaw, ee[3], state, config)
-        return action, state
+        return _teleop(xyz, dyaw, ee[3], state, config)
 
     return act
 

@@ -1,0 +1,177 @@
+"""Throughput of the simulated worlds: control steps per second, and where the time goes.
+
+For each physics backend (`impl`: "warp", "jax"), batch size and wrist-image resolution this builds the env
+once, jit-compiles `Batched(env).reset` / `.step`, and measures
+
+  * compile_s: wall time of the first reset plus the first step (mostly compilation),
+  * steps_per_s: control steps per second summed over the batch (batch * N / seconds) for N steps of a fixed
+    action (a slow downward move of the hand, nothing else), waiting for the observation after the last one.
+
+Rows with resolution 0 time the same steps without the camera: `jax.vmap(env.step)` does physics, tactile
+and reward only, so the gap to the rendered rows is the cost of rendering. Rows with backend "native" run
+the same MJCF in MuJoCo C, physics alone, with the same control sequence: a plain `mujoco.mj_step` loop on
+one MjData, and `mujoco.rollout` over a batch of 64 with 2 threads. A "matmul" record gives this machine's
+fp32 peak (a 2048^3 jit-compiled matmul, best of a few) to quote the throughput against.
+
+    experiments/bench_env.py --task usb --json runs/usb/bench_env.json [--batches 1 16 64]
+        [--resolutions 64 128] [--impls warp jax] [--steps 50] [--control-hz 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from vital_jax.envs import TASKS, Batched, env_preset, make_env
+
+DOWN = 0.001  # m per control step: the fixed action lowers the hand, 6 mm/s at 6 Hz
+NATIVE_BATCH, NATIVE_THREADS = 64, 2
+MATMUL_SIZE, MATMUL_REPEATS = 2048, 3
+
+
+def timed(fn, *args):
+    """Returns (fn(*args) with its arrays ready, wall seconds)."""
+    start = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return out, time.perf_counter() - start
+
+
+def repeated(step, num_steps: int):
+    """state -> `step` applied num_steps times."""
+    def run(state):
+        for _ in range(num_steps):
+            state = step(state)
+        return state
+    return run
+
+
+def fixed_action(env) -> np.ndarray:
+    """The benchmark's action: down by DOWN, no other motion, the gripper (if any) held at its start command."""
+    action = np.zeros(env.action_size, np.float32)
+    action[2] = -DOWN
+    if env.action_size == 5:
+        action[4] = env.task.gripper_start
+    return action
+
+
+def bench_mjx(env, num_steps: int, render: bool):
+    """Times one MJX env over its env.num_worlds worlds; returns (the last state, a partial record)."""
+    if render:
+        batched = Batched(env)
+        reset, step = jax.jit(batched.reset), jax.jit(batched.step)
+    else:
+        reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    n = env.num_worlds
+    actions = jnp.tile(jnp.asarray(fixed_action(env)), (n, 1))
+    state, reset_s = timed(reset, jax.random.split(jax.random.key(0), n))
+    state, step_s = timed(step, state, actions)
+    state, seconds = timed(repeated(lambda s: step(s, actions), num_steps), state)
+    return state, {"backend": env.config.impl, "mode": "render" if render else "physics", "batch": n,
+                   "resolution": env.config.image_size if render else 0, "compile_s": reset_s + step_s,
+                   "steps_per_s": n * num_steps / seconds}
+
+
+def bench_native(env, state, num_steps: int) -> list[dict]:
+    """MuJoCo C on env.mj_model from world 0 of an MJX `state`, with the control sequence of `fixed_action`."""
+    m, substeps = env.mj_model, env.substeps
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = (np.asarray(x[0]) for x in (state.data.qpos, state.data.qvel, state.data.ctrl))
+    mujoco.mj_forward(m, d)
+    d_ctrl = np.zeros(m.nu)
+    d_ctrl[:3] = fixed_action(env)[:3]  # the hand's joint targets move with the EE target (no xy or yaw motion)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    start = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, start, spec)
+    controls = d.ctrl + d_ctrl * (1 + np.arange(num_steps * substeps) // substeps)[:, None]
+
+    def control_step(d):
+        d.ctrl += d_ctrl
+        mujoco.mj_step(m, d, nstep=substeps)
+        return d
+
+    _, loop_s = timed(repeated(control_step, num_steps), d)
+    with mujoco.rollout.Rollout(nthread=NATIVE_THREADS) as pool:
+        datas = [mujoco.MjData(m) for _ in range(NATIVE_THREADS)]
+        _, rollout_s = timed(pool.rollout, m, datas, np.tile(start, (NATIVE_BATCH, 1)), controls[None])
+    return [{"backend": "native", "mode": "mj_step loop", "batch": 1, "resolution": 0, "compile_s": None,
+             "steps_per_s": num_steps / loop_s, "threads": 1},
+            {"backend": "native", "mode": "rollout", "batch": NATIVE_BATCH, "resolution": 0, "compile_s": None,
+             "steps_per_s": NATIVE_BATCH * num_steps / rollout_s, "threads": NATIVE_THREADS}]
+
+
+def matmul_gflops() -> float:
+    """Best fp32 (precision "highest") GFLOP/s of a jit-compiled MATMUL_SIZE^3 matmul."""
+    ka, kb = jax.random.split(jax.random.key(0))
+    a, b = (jax.random.normal(k, (MATMUL_SIZE, MATMUL_SIZE), jnp.float32) for k in (ka, kb))
+    matmul = jax.jit(lambda x, y: jnp.matmul(x, y, precision="highest"))
+    timed(matmul, a, b)
+    best = min(timed(matmul, a, b)[1] for _ in range(MATMUL_REPEATS))
+    return 2 * MATMUL_SIZE**3 / best / 1e9
+
+
+def print_row(r: dict) -> None:
+    compile_s = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
+    print(f"{r['backend']:>7} {r['mode']:>13} {r['batch']:>6} {r['resolution']:>5} {r['steps_per_s']:>12.1f} "
+          f"{compile_s:>10}", flush=True)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="usb", choices=TASKS)
+    parser.add_argument("--json", required=True, help="output file: a JSON list of records")
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64])
+    parser.add_argument("--resolutions", type=int, nargs="+", default=[64, 128], help="wrist image side, pixels")
+    parser.add_argument("--impls", nargs="+", default=["warp", "jax"], choices=["warp", "jax"])
+    parser.add_argument("--steps", type=int, default=50, help="timed control steps per configuration")
+    parser.add_argument("--control-hz", type=float, default=6.0)
+    args = parser.parse_args()
+
+    device = jax.devices()[0]
+    common = {"task": args.task, "control_hz": args.control_hz, "steps": args.steps, "cpu_count": os.cpu_count(),
+              "jax_version": jax.__version__, "mujoco_version": mujoco.__version__,
+              "jax_device": device.device_kind, "platform": platform.platform()}
+    records = []
+
+    def add(record: dict, substeps: int) -> None:
+        records.append({**record, **common, "physics_steps_per_control_step": substeps})
+        print_row(record)
+
+    print(f"{'backend':>7} {'mode':>13} {'batch':>6} {'res':>5} {'steps_per_s':>12} {'compile_s':>10}")
+    for impl in args.impls:
+        for batch in args.batches:
+            for res in [0, *args.resolutions]:  # 0: physics only, built at the smallest resolution
+                config = dataclasses.replace(env_preset("cpu"), impl=impl, image_size=res or min(args.resolutions),
+                                             control_hz=args.control_hz)
+                env = make_env(args.task, config, batch)
+                state, record = bench_mjx(env, args.steps, render=res > 0)
+                add(record, env.substeps)
+                if not any(r["backend"] == "native" for r in records):
+                    for native in bench_native(env, state, args.steps):
+                        add(native, env.substeps)
+                del env, state
+                gc.collect()
+                jax.clear_caches()
+
+    gflops = matmul_gflops()
+    records.append({"backend": "matmul", "gflops": gflops, "size": MATMUL_SIZE, "dtype": "float32", **common})
+    print(f"fp32 {MATMUL_SIZE}^3 matmul: {gflops:.1f} GFLOP/s on {device.device_kind} ({os.cpu_count()} CPUs)")
+
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(records, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""Pictures of one expert episode: wrist RGB + segmentation at the start, at first contact and at the end,
+and the 15 tactile channels over the episode.
+
+  python experiments/show.py --task usb --out runs/usb/show [--preset cpu] [--seed 0] [--image-size N]
+
+First contact is the first step whose largest baseline-subtracted tactile channel exceeds --contact-uT.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from common import EXPERT_HZ, expert_env, setup_logging
+
+import cv2
+import jax
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from vital_jax.data.episodes import write_json  # noqa: E402
+from vital_jax.envs import TASKS, experts  # noqa: E402
+from vital_jax.envs.rollout import jit_rollout, split_episodes  # noqa: E402
+from vital_jax.envs.tactile import CHIP_NAMES  # noqa: E402
+from vital_jax.envs.world import Semantic  # noqa: E402
+
+SEG_COLOURS = {Semantic.BACKGROUND: (0, 0, 0), Semantic.TARGET: (230, 60, 50), Semantic.HELD: (60, 110, 240),
+               Semantic.GRIPPER: (170, 170, 170), Semantic.DISTRACTOR: (240, 210, 40)}
+
+
+def frame_picture(rgb: np.ndarray, seg: np.ndarray, scale: int) -> np.ndarray:
+    """RGB and colour-coded segmentation side by side, upscaled by `scale` (nearest), as BGR for OpenCV."""
+    palette = np.zeros((len(Semantic), 3), np.uint8)
+    for cls, colour in SEG_COLOURS.items():
+        palette[cls] = colour
+    both = np.concatenate([rgb, palette[seg]], axis=1)
+    both = cv2.resize(both, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    return both[..., ::-1]
+
+
+def tactile_plot(tactile: np.ndarray, marks: dict[str, int], path: Path) -> None:
+    t = np.arange(tactile.shape[0]) / EXPERT_HZ
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for axis, ax in enumerate(axes):
+        for chip, name in enumerate(CHIP_NAMES):
+            ax.plot(t, tactile[:, 3 * chip + axis], label=f"chip {name}")
+        ax.set_ylabel(f"B{'xyz'[axis]} (µT)")
+        for label, step in marks.items():
+            ax.axvline(step / EXPERT_HZ, color="k", lw=0.8, ls="--")
+            ax.text(step / EXPERT_HZ, ax.get_ylim()[1], label, fontsize=8, va="top")
+    axes[0].legend(ncol=5, fontsize=7, loc="upper left")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("AnySkin readings (baseline-subtracted) over an expert episode")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", required=True, choices=TASKS)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
+    parser.add_argument("--image-size", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--contact-uT", type=float, default=20.0)
+    args = parser.parse_args()
+    log = setup_logging()
+    env, act, num_steps = expert_env(args.task, args.preset, 1, args.image_size)
+    episode = split_episodes(jit_rollout(env, act, experts.init, jax.random.PRNGKey(args.seed), num_steps))[0]
+    tactile = episode["tactile"]
+    touching = np.abs(tactile).max(axis=1) > args.contact_uT
+    marks = {"start": 0, "contact": int(np.argmax(touching)) if touching.any() else None,
+             "end": episode["length"] - 1}
+    args.out.mkdir(parents=True, exist_ok=True)
+    scale = max(1, 256 // env.config.image_size)
+    for label, step in marks.items():
+        if step is None:
+            log.warning("no step exceeded %.0f µT: no contact picture", args.contact_uT)
+            continue
+        cv2.imwrite(str(args.out / f"wrist_{label}.png"),
+                    frame_picture(episode["wrist_rgb"][step], episode["wrist_seg"][step], scale))
+    tactile_plot(tactile, {k: v for k, v in marks.items() if v is not None}, args.out / "tactile.png")
+    write_json(args.out / "summary.json", {"task": args.task, "success": episode["success"],
+                                          "length_s": episode["length"] / EXPERT_HZ, "frames": marks,
+                                          "max_tactile_uT": float(np.abs(tactile).max())})
+    log.info("wrote %s (success=%s, contact at step %s)", args.out, episode["success"], marks["contact"])
+
+
+if __name__ == "__main__":
+    main()
