@@ -61,14 +61,16 @@ def _to_ee_frame(world_delta: jax.Array, yaw: jax.Array) -> jax.Array:
                       world_delta[2]])
 
 
-def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: ExpertState, config: ExpertConfig):
-    """Applies gain, jitter and hesitation to a world-frame translation; returns the EE-frame action (4,)."""
+def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: ExpertState, config: ExpertConfig,
+            limit: float):
+    """Applies gain, jitter and hesitation to a world-frame translation; returns the EE-frame action (4,),
+    each translation clipped to `limit` (m) so that the recorded action is the executed one."""
     rng, k_noise, k_start, k_len = jax.random.split(state.rng, 4)
     start = (state.pause == 0) & (jax.random.uniform(k_start) < config.hesitation_prob)
     pause = jnp.where(start, jax.random.randint(k_len, (), 3, config.hesitation_steps + 1), state.pause)
     moving = pause == 0
     xyz = state.gain * action_xyz + config.jitter_std * jax.random.normal(k_noise, (3,))
-    action = jnp.concatenate([_to_ee_frame(xyz, yaw), dyaw[None]]) * moving
+    action = jnp.concatenate([jnp.clip(_to_ee_frame(xyz, yaw), -limit, limit), dyaw[None]]) * moving
     return action, state.replace(rng=rng, pause=jnp.maximum(pause - 1, 0))
 
 
@@ -95,7 +97,7 @@ def usb_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         z_cmd = jnp.where(rim, 0.0, z_cmd)
         xyz = jnp.concatenate([jnp.clip(xy_gain * xy_err, -step, step), z_cmd[None]])
         dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
-        return _teleop(xyz, dyaw, ee[3], state, config)
+        return _teleop(xyz, dyaw, ee[3], state, config, step)
 
     return act
 
@@ -122,7 +124,7 @@ def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
             [(jnp.linalg.norm(xy_err) < 0.002) & (jnp.abs(hover_z - pads[2]) < 0.01),
              jnp.abs(block[2] - pads[2]) < 0.002, state.timer >= close_steps], False)
         dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
-        action, state = _teleop(xyz, dyaw, ee[3], state, config)
+        action, state = _teleop(xyz, dyaw, ee[3], state, config, step)
         gripper = (state.phase >= 2).astype(jnp.float32)
         state = state.replace(phase=state.phase + advance, timer=jnp.where(advance, 0, state.timer + 1))
         return jnp.concatenate([action, gripper[None]]), state
