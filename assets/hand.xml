@@ -39,11 +39,11 @@
               material="gripper_metal"/>
         <body name="skin_pad" pos="0 -0.0015 -0.022" gravcomp="1">
           <joint name="skin_normal" class="skin" type="slide" axis="0 1 0" stiffness="3000" range="-0.0025 0.0025"/>
-          <joint name="skin_shear_x" class="skin" type="slide" axis="1 0 0" stiffness="5000" range="-0.002 0.002"/>
-          <joint name="skin_shear_z" class="skin" type="slide" axis="0 0 1" stiffness="5000" range="-0.002 0.002"/>
-          <joint name="skin_tilt_x" class="skin" type="hinge" axis="1 0 0" stiffness="1.5" damping="0.03"
+          <joint name="skin_shear_x" class="skin" type="slide" axis="1 0 0" stiffness="2500" range="-0.002 0.002"/>
+          <joint name="skin_shear_z" class="skin" type="slide" axis="0 0 1" stiffness="2500" range="-0.002 0.002"/>
+          <joint name="skin_tilt_x" class="skin" type="hinge" axis="1 0 0" stiffness="0.8" damping="0.03"
                  armature="0.0002" range="-0.12 0.12"/>
-          <joint name="skin_tilt_z" class="skin" type="hinge" axis="0 0 1" stiffness="1.5" damping="0.03"
+          <joint name="skin_tilt_z" class="skin" type="hinge" axis="0 0 1" stiffness="0.8" damping="0.03"
                  armature="0.0002" range="-0.12 0.12"/>
           <geom name="skin_pad" type="box" size="0.009 0.0015 0.011" mass="0.005" material="skin_elastomer"/>
           <site name="tool_mount" pos="0 -0.0015 0" size="0.002"/>

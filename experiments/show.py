@@ -3,7 +3,9 @@ and the 15 tactile channels over the episode.
 
   python experiments/show.py --task usb --out runs/usb/show [--preset cpu] [--seed 0] [--image-size N]
 
-First contact is the first step whose largest baseline-subtracted tactile channel exceeds --contact-uT.
+It simulates --worlds expert episodes and shows the one whose skin felt the most before the end (a USB
+plug that drops straight into the port touches nothing until the bottom). First contact is the first step
+whose largest baseline-subtracted tactile channel exceeds --contact-uT.
 """
 
 from __future__ import annotations
@@ -67,10 +69,12 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=None)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--contact-uT", type=float, default=20.0)
+    parser.add_argument("--worlds", type=int, default=4)
     args = parser.parse_args()
     log = setup_logging()
-    env, act, num_steps = expert_env(args.task, args.preset, 1, args.image_size)
-    episode = split_episodes(jit_rollout(env, act, experts.init, jax.random.PRNGKey(args.seed), num_steps))[0]
+    env, act, num_steps = expert_env(args.task, args.preset, args.worlds, args.image_size)
+    episodes = split_episodes(jit_rollout(env, act, experts.init, jax.random.PRNGKey(args.seed), num_steps))
+    episode = max(episodes, key=lambda e: (e["success"], np.abs(e["tactile"][:-1]).max()))
     tactile = episode["tactile"]
     touching = np.abs(tactile).max(axis=1) > args.contact_uT
     marks = {"start": 0, "contact": int(np.argmax(touching)) if touching.any() else None,
