@@ -36,7 +36,7 @@ import numpy as np
 
 from vital_jax.envs import TASKS, Batched, env_preset, make_env
 
-DOWN = 0.001  # m per control step: the fixed action lowers the hand, 6 mm/s at 6 Hz
+DOWN = 0.002  # m per control step (12 mm/s at 6 Hz): over 50 steps the plug reaches the hub and touches it
 NATIVE_BATCH, NATIVE_THREADS = 64, 2
 MATMUL_SIZE, MATMUL_REPEATS = 2048, 3
 

@@ -130,5 +130,34 @@ def test_semantic_table_covers_pick():
 
 
 def test_unknown_task_and_impl_raise():
+    from vital_jax.envs import EnvConfig, VisuotactileEnv
+
     with pytest.raises(ValueError, match="unknown task"):
         make_task("screwdriver")
+    with pytest.raises(ValueError, match="impl"):
+        VisuotactileEnv(make_task("usb"), EnvConfig(impl="cuda"))
+
+
+def test_no_contact_tactile_is_noise(first, usb):
+    """Free in the air, the baseline-subtracted skin reads only noise (a few sigma at most)."""
+    assert np.abs(np.asarray(first.obs["tactile"])).max() < 6 * usb.env.config.tactile.noise_std
+
+
+def test_scene_hooks_build(tmp_path):
+    """Target position, distractors, a user's table image and the light are data, read by build_model."""
+    import cv2
+    import dataclasses
+
+    from vital_jax.envs.world import Distractor
+
+    image = tmp_path / "table.png"
+    cv2.imwrite(str(image), np.random.default_rng(0).integers(0, 255, (16, 16, 3), dtype=np.uint8))
+    distractor = Distractor("mug", "cylinder", (0.03, 0.04), (0.12, -0.1, 0.04), (0.9, 0.8, 0.1, 1.0))
+    task = make_task("usb", {"target_pos": (0.05, -0.02, 0.0), "distractors": (distractor,),
+                             "table_texture": str(image), "light_diffuse": 0.3})
+    model = build_model(task.world)
+    assert semantic_table(model)[model.geom("distractor/mug").id] == Semantic.DISTRACTOR
+    np.testing.assert_allclose(model.body("target/port").pos, (0.05, -0.02, 0.0))
+    assert model.ntex == 1 and model.light("key_light").diffuse[0] == pytest.approx(0.3)
+    with pytest.raises(FileNotFoundError, match="table_texture"):
+        build_model(dataclasses.replace(task.world, table_texture=str(tmp_path / "missing.png")))

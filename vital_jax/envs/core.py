@@ -123,11 +123,13 @@ class VisuotactileEnv:
         self.action_size = 5 if task.gripper_action else 4
         self._hand_qadr = np.array([m.joint(j).qposadr[0] for j in HAND_JOINTS])
         self._skin_qadr = np.array([m.joint(j).qposadr[0] for j in SKIN_JOINTS])
-        self._hand_vadr = np.array([m.joint(j).dofadr[0] for j in HAND_JOINTS])
         self._hand_origin = m.body("hand/hand").pos.copy()
         self._ee_site = m.site("hand/ee").id
         self._semantic = jnp.asarray(semantic_table(m))
-        self._init_qpos = jnp.asarray(self._settled_qpos())
+        self._rest = mujoco.MjData(m)  # the settled start pose, with all derived quantities (host side)
+        self._rest.qpos[:] = self._settled_qpos()
+        mujoco.mj_forward(m, self._rest)
+        self._init_qpos = jnp.asarray(self._rest.qpos)
         self.mjx_model = mjx.put_model(m, impl=config.impl)
         if config.impl == "warp":
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
@@ -142,6 +144,10 @@ class VisuotactileEnv:
         camera = m.camera("hand/wrist").id
         self._pixel_adr = {"rgb": int(warp_rc.rgb_adr.numpy()[camera]), "seg": int(warp_rc.seg_adr.numpy()[camera]),
                            "depth": int(warp_rc.depth_adr.numpy()[camera])}
+
+    def offset_below_ee(self, body: str) -> float:
+        """Height (m) of the ee site above a hand body's origin at rest (e.g. "hand/skin_pad")."""
+        return float(self._rest.site_xpos[self._ee_site][2] - self._rest.xpos[self.mj_model.body(body).id][2])
 
     def wrist_intrinsics(self) -> dict[str, float]:
         """Pinhole intrinsics of the wrist camera in pixels: fx, fy, cx, cy, width, height."""
@@ -301,9 +307,7 @@ class VisuotactileEnv:
 
         The scene's lights hang from the world body, so their poses are the model's constants.
         """
-        d = mujoco.MjData(self.mj_model)
-        mujoco.mj_forward(self.mj_model, d)
-        lights = {"light_xpos": jnp.asarray(d.light_xpos), "light_xdir": jnp.asarray(d.light_xdir)}
+        lights = {"light_xpos": jnp.asarray(self._rest.light_xpos), "light_xdir": jnp.asarray(self._rest.light_xdir)}
         fields = ("qpos", "xpos", "xmat", "xquat", "geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "site_xpos",
                   "site_xmat")
 

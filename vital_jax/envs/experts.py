@@ -105,7 +105,7 @@ def usb_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
 def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     """Opens, aligns over the block, descends to grasp height, closes, waits, lifts."""
     step = env.config.max_speed / env.config.control_hz
-    pad_below_ee = 0.069  # hand.xml: the pads' centres sit 6.9 cm below the ee site
+    pad_below_ee = env.offset_below_ee("hand/skin_pad")  # the pads' centres, 6.9 cm below the ee site
     close_steps = int(0.5 * env.config.control_hz)
 
     def act(obs, state: ExpertState):

@@ -92,7 +92,7 @@ class PickBlock(Task):
 
     def privileged(self, model, data):
         block = model.body("target/block").id
-        start = jnp.asarray(model.body("target/block").pos) + jnp.asarray(self.world.target_pos)
+        start = jnp.asarray(model.body("target/block").pos)  # compiled: includes the target frame's offset
         return {
             "tool_pos": data.xpos[block],
             "tool_quat": data.xquat[block],
