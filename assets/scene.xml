@@ -19,7 +19,12 @@
     <material name="table_wood" rgba="0.55 0.42 0.30 1"/>
   </asset>
   <worldbody>
-    <light name="key_light" pos="0.1 -0.3 0.8" dir="-0.1 0.3 -0.8" directional="true" diffuse="0.6 0.6 0.6"/>
+    <!-- The key light hangs from a mocap body so that a setting can turn it per world (changed lighting). -->
+    <body name="light_rig" mocap="true">
+      <light name="key_light" pos="0.1 -0.3 0.8" dir="-0.1 0.3 -0.8" directional="true" diffuse="0.6 0.6 0.6"/>
+    </body>
+    <!-- A fixed third-person RGB-D camera (a RealSense on a tripod), looking at the table from the front. -->
+    <camera name="third_person" pos="0 -0.75 0.75" xyaxes="1 0 0 0 0.7071 0.7071" fovy="55"/>
     <geom name="table" type="box" size="0.7 0.7 0.02" pos="0 0 -0.0205" material="table_wood"/>
     <geom name="green_mat" type="box" size="0.4 0.4 0.0005" pos="0 0 -0.0005" material="green_mat"/>
     <geom name="backdrop" type="box" size="0.005 0.6 0.5" pos="0.4 0 0.5" material="green_backdrop"/>

@@ -50,7 +50,7 @@ def main() -> None:
         log.info("%d/%d episodes, %d successes, %.0f s", written, args.episodes, successes, time.time() - start)
     write_json(args.out / "metadata.json", {
         "format_version": 1, "task": args.task, "setting": "in_domain", "control_hz": EXPERT_HZ,
-        "image_size": env.config.image_size, "wrist_intrinsics": env.wrist_intrinsics(), "episodes": written,
+        "image_size": env.config.image_size, "wrist_intrinsics": env.intrinsics(), "episodes": written,
         "action_names": ["dx", "dy", "dz", "dyaw", "gripper"][: env.action_size],
         "action_units": ["m", "m", "m", "rad", "0 open .. 1 closed"][: env.action_size],
         "tactile_units": "uT, baseline-subtracted, [Bx, By, Bz] x 5 chips",

@@ -1,5 +1,6 @@
 """Pictures of one expert episode: wrist RGB + segmentation at the start, at first contact and at the end,
-and the 15 tactile channels over the episode.
+and the 15 tactile channels over the episode; and a contact sheet of every setting (settings.png): for a
+few resets, the wrist view (RGB | segmentation) and the third-person view.
 
   python experiments/show.py --task usb --out runs/usb/show [--preset cpu] [--seed 0] [--image-size N]
 
@@ -11,6 +12,7 @@ whose largest baseline-subtracted tactile channel exceeds --contact-uT.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from common import EXPERT_HZ, expert_env, setup_logging
@@ -24,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vital_jax.data.episodes import write_json  # noqa: E402
-from vital_jax.envs import TASKS, experts  # noqa: E402
+from vital_jax.envs import SETTINGS, TASKS, Batched, env_preset, experts, make_env  # noqa: E402
 from vital_jax.envs.rollout import jit_rollout, split_episodes  # noqa: E402
 from vital_jax.envs.tactile import CHIP_NAMES  # noqa: E402
 from vital_jax.envs.world import Semantic  # noqa: E402
@@ -61,6 +63,25 @@ def tactile_plot(tactile: np.ndarray, marks: dict[str, int], path: Path) -> None
     plt.close(fig)
 
 
+def settings_sheet(task: str, preset: str, seed: int, worlds: int, path: Path) -> None:
+    """One row per setting: the wrist view (RGB | segmentation) and the third-person view of `worlds` resets."""
+    config = dataclasses.replace(env_preset(preset), third_person_size=128)
+    rows = []
+    for setting in SETTINGS:
+        env = Batched(make_env(task, config, worlds, setting))
+        state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed), worlds))
+        tiles = []
+        for world in range(worlds):
+            wrist = frame_picture(np.asarray(state.obs["wrist_rgb"][world]), np.asarray(state.obs["wrist_seg"][world]),
+                                  128 // config.image_size)
+            tiles += [wrist, np.asarray(state.obs["third_rgb"][world])[..., ::-1]]
+        row = np.concatenate(tiles, axis=1)
+        label = np.full((18, row.shape[1], 3), 255, np.uint8)
+        cv2.putText(label, setting, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+        rows.append(np.concatenate([label, row]))
+    cv2.imwrite(str(path), np.concatenate(rows))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=TASKS)
@@ -70,6 +91,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--contact-uT", type=float, default=20.0)
     parser.add_argument("--worlds", type=int, default=4)
+    parser.add_argument("--sheet-worlds", type=int, default=3, help="resets per setting on the contact sheet")
     args = parser.parse_args()
     log = setup_logging()
     env, act, num_steps = expert_env(args.task, args.preset, args.worlds, args.image_size)
@@ -91,6 +113,7 @@ def main() -> None:
     write_json(args.out / "summary.json", {"task": args.task, "success": episode["success"],
                                           "length_s": episode["length"] / EXPERT_HZ, "frames": marks,
                                           "max_tactile_uT": float(np.abs(tactile).max())})
+    settings_sheet(args.task, args.preset, args.seed, args.sheet_worlds, args.out / "settings.png")
     log.info("wrote %s (success=%s, contact at step %s)", args.out, episode["success"], marks["contact"])
 
 

@@ -144,20 +144,18 @@ def test_no_contact_tactile_is_noise(first, usb):
 
 
 def test_scene_hooks_build(tmp_path):
-    """Target position, distractors, a user's table image and the light are data, read by build_model."""
+    """Scene variants and a user's background image are data, read by build_model."""
     import cv2
     import dataclasses
 
-    from vital_jax.envs.world import Distractor
+    from vital_jax.envs.settings import SCENES
 
     image = tmp_path / "table.png"
     cv2.imwrite(str(image), np.random.default_rng(0).integers(0, 255, (16, 16, 3), dtype=np.uint8))
-    distractor = Distractor("mug", "cylinder", (0.03, 0.04), (0.12, -0.1, 0.04), (0.9, 0.8, 0.1, 1.0))
-    task = make_task("usb", {"target_pos": (0.05, -0.02, 0.0), "distractors": (distractor,),
-                             "table_texture": str(image), "light_diffuse": 0.3})
+    task = make_task("usb", {"scenes": SCENES, "background_image": str(image), "light_diffuse": 0.3})
     model = build_model(task.world)
-    assert semantic_table(model)[model.geom("distractor/mug").id] == Semantic.DISTRACTOR
-    np.testing.assert_allclose(model.body("target/port").pos, (0.05, -0.02, 0.0))
-    assert model.ntex == 1 and model.light("key_light").diffuse[0] == pytest.approx(0.3)
-    with pytest.raises(FileNotFoundError, match="table_texture"):
-        build_model(dataclasses.replace(task.world, table_texture=str(tmp_path / "missing.png")))
+    assert semantic_table(model)[model.geom("distractor/0/mug").id] == Semantic.DISTRACTOR
+    assert model.body("scene2/cover").mocapid[0] >= 0 and model.body("target/port").mocapid[0] >= 0
+    assert model.ntex == 1 + len(SCENES) and model.light("key_light").diffuse[0] == pytest.approx(0.3)
+    with pytest.raises(FileNotFoundError, match="background_image"):
+        build_model(dataclasses.replace(task.world, background_image=str(tmp_path / "missing.png")))

@@ -32,8 +32,9 @@ from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
 wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+from vital_jax.envs.settings import FAR_START, Setting, get_setting
 from vital_jax.envs.tasks import Task
-from vital_jax.envs.world import build_model, semantic_table
+from vital_jax.envs.world import HIDDEN, build_model, semantic_table
 
 HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
 SKIN_JOINTS = ("hand/skin_normal", "hand/skin_shear_x", "hand/skin_shear_z", "hand/skin_tilt_x", "hand/skin_tilt_z")
@@ -47,6 +48,7 @@ class EnvConfig:
     Attributes:
       impl: MJX physics backend, "warp" (default: faster here and closest to MuJoCo C) or "jax".
       image_size: side of the square wrist images, pixels.
+      third_person_size: side of the square third-person RGB-D images, pixels; 0 renders none.
       render_depth: also return `wrist_depth` (metres along the optical axis).
       control_hz: control rate; 6 for policies (as on the robot), 30 for experts.
       max_speed: largest end-effector speed an action may ask for, m/s per axis; the per-step maximum
@@ -64,13 +66,14 @@ class EnvConfig:
 
     impl: str = "warp"
     image_size: int = 128
+    third_person_size: int = 0
     render_depth: bool = True
     control_hz: float = 6.0
     max_speed: float = 0.06
     max_yaw_speed: float = 0.5
     max_lead: float = 0.012
-    workspace_low: tuple[float, float, float] = (-0.3, -0.3, 0.085)
-    workspace_high: tuple[float, float, float] = (0.3, 0.3, 0.45)
+    workspace_low: tuple[float, float, float] = (-0.45, -0.45, 0.085)
+    workspace_high: tuple[float, float, float] = (0.45, 0.45, 0.45)
     gripper_open: float = 0.03
     gripper_closed: float = 0.0
     success_bonus: float = 10.0
@@ -110,11 +113,13 @@ class State:
 class VisuotactileEnv:
     """A task's world on MJX. `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
 
-    def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1):
+    def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1, setting: Setting | None = None):
         if config.impl not in ("jax", "warp"):
             raise ValueError(f"EnvConfig.impl must be 'jax' or 'warp', got {config.impl!r}")
-        self.task, self.config, self.num_worlds = task, config, num_worlds
-        self.mj_model = build_model(task.world)
+        self.setting = setting or get_setting("in_domain")
+        self.task = dataclasses.replace(task, world=dataclasses.replace(task.world, scenes=self.setting.scenes))
+        self.config, self.num_worlds = config, num_worlds
+        self.mj_model = build_model(self.task.world)
         m = self.mj_model
         self.substeps = int(round(1.0 / (config.control_hz * m.opt.timestep)))
         if abs(self.substeps * m.opt.timestep * config.control_hz - 1.0) > 1e-3:
@@ -125,6 +130,7 @@ class VisuotactileEnv:
         self._skin_qadr = np.array([m.joint(j).qposadr[0] for j in SKIN_JOINTS])
         self._hand_origin = m.body("hand/hand").pos.copy()
         self._ee_site = m.site("hand/ee").id
+        self._target_body = task.target_body
         self._semantic = jnp.asarray(semantic_table(m))
         self._rest = mujoco.MjData(m)  # the settled start pose, with all derived quantities (host side)
         self._rest.qpos[:] = self._settled_qpos()
@@ -136,25 +142,43 @@ class VisuotactileEnv:
             self.mjx_model = self.mjx_model.tree_replace(
                 {"opt._impl.warn_overflow": int(OverflowType.ALL) & ~int(OverflowType.ITERATIONS)})
         self._render_model = self.mjx_model if config.impl == "warp" else mjx.put_model(m, impl="warp")
+        # Observation prefix and image side of each rendered camera.
+        self._cameras = {"hand/wrist": ("wrist", config.image_size)}
+        if config.third_person_size > 0:
+            self._cameras["third_person"] = ("third", config.third_person_size)
+        active = [m.camera(i).name for i in range(m.ncam) if m.camera(i).name in self._cameras]  # model order
+        sizes = [self._cameras[name][1] for name in active]
         self._render_context = mjx.create_render_context(
-            mjm=m, nworld=num_worlds, cam_res=(config.image_size, config.image_size), use_textures=True,
+            mjm=m, nworld=num_worlds, cam_res=[(size, size) for size in sizes], use_textures=True,
             use_shadows=False, render_rgb=True, render_depth=config.render_depth, render_seg=True,
-            cam_active=[m.camera(i).name == "hand/wrist" for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2])
+            cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2])
         warp_rc = mjx_render_context.get(self._render_context.pytree())
-        camera = m.camera("hand/wrist").id
-        self._pixel_adr = {"rgb": int(warp_rc.rgb_adr.numpy()[camera]), "seg": int(warp_rc.seg_adr.numpy()[camera]),
-                           "depth": int(warp_rc.depth_adr.numpy()[camera])}
+        self._pixel_adr = {name: {kind: int(getattr(warp_rc, f"{kind}_adr").numpy()[active.index(name)])
+                                  for kind in ("rgb", "seg", "depth")} for name in self._cameras}
 
     def offset_below_ee(self, body: str) -> float:
         """Height (m) of the ee site above a hand body's origin at rest (e.g. "hand/skin_pad")."""
         return float(self._rest.site_xpos[self._ee_site][2] - self._rest.xpos[self.mj_model.body(body).id][2])
 
-    def wrist_intrinsics(self) -> dict[str, float]:
-        """Pinhole intrinsics of the wrist camera in pixels: fx, fy, cx, cy, width, height."""
-        size = self.config.image_size
-        fovy = np.deg2rad(self.mj_model.cam_fovy[self.mj_model.camera("hand/wrist").id])
+    def intrinsics(self, camera: str = "hand/wrist") -> dict[str, float]:
+        """Pinhole intrinsics of a rendered camera in pixels: fx, fy, cx, cy, width, height (square pixels;
+        the principal point at the image centre, pixel (0, 0)'s centre at (0.5, 0.5))."""
+        size = self._cameras[camera][1]
+        fovy = np.deg2rad(self.mj_model.cam_fovy[self.mj_model.camera(camera).id])
         focal = 0.5 * size / np.tan(0.5 * fovy)
         return {"fx": focal, "fy": focal, "cx": 0.5 * size, "cy": 0.5 * size, "width": size, "height": size}
+
+    def third_person_calibration(self) -> dict:
+        """Intrinsics and the 4x4 camera-to-world extrinsics of the fixed third-person camera, in the OpenCV /
+        RealSense camera frame (x right, y down, z forward; MuJoCo's camera looks along its -z with y up)."""
+        if "third_person" not in self._cameras:
+            raise ValueError("the third-person camera is off: set EnvConfig.third_person_size > 0")
+        rest = self._rest
+        camera = self.mj_model.camera("third_person").id
+        extrinsics = np.eye(4)
+        extrinsics[:3, :3] = rest.cam_xmat[camera].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        extrinsics[:3, 3] = rest.cam_xpos[camera]
+        return {"intrinsics": self.intrinsics("third_person"), "extrinsics": extrinsics.tolist()}
 
     # ---- construction helpers (host side, once) -------------------------------------------------------------
 
@@ -179,21 +203,28 @@ class VisuotactileEnv:
     # ---- the world ------------------------------------------------------------------------------------------
 
     def reset(self, rng: jax.Array) -> State:
-        """Returns a new world with the hand at a random point of the task's start region."""
-        rng, k_pos, k_yaw, k_base, k_obs = jax.random.split(rng, 5)
-        target = jnp.asarray(self.task.world.target_pos)
-        half = jnp.asarray(self.task.start_half_extent)
-        ee = target + jnp.asarray(self.task.start_offset) + jax.random.uniform(k_pos, (3,), minval=-half, maxval=half)
+        """Returns a new world of the setting: a target position and a scene drawn from it, and the hand at
+        a random point of the start region (the task's, around the target; or the far one)."""
+        rng, k_place, k_scene, k_pos, k_yaw, k_base, k_obs = jax.random.split(rng, 7)
+        setting = self.setting
+        target_xy = jnp.asarray(setting.target_xy)[jax.random.randint(k_place, (), 0, len(setting.target_xy))]
+        target = jnp.asarray(self.task.world.target_pos).at[:2].set(target_xy)
+        if setting.far_start:
+            centre, half = (jnp.asarray(v) for v in FAR_START)
+        else:
+            centre, half = target + jnp.asarray(self.task.start_offset), jnp.asarray(self.task.start_half_extent)
+        ee = centre + jax.random.uniform(k_pos, (3,), minval=-half, maxval=half)
         yaw = jax.random.uniform(k_yaw, (), minval=-self.task.start_yaw, maxval=self.task.start_yaw)
         ee_target = jnp.concatenate([ee, yaw[None]])
         qpos = self._init_qpos.at[self._hand_qadr].set(self._joint_targets(ee_target))
         data = self._make_data(qpos, ee_target)
+        data = self._place_scene(data, target, k_scene)
         data = mjx.forward(self.mjx_model, data)
         drift = jnp.zeros(tactile.NUM_READINGS, jnp.float32)
         skin = qpos[self._skin_qadr]
         readings = jax.vmap(lambda k: tactile.read(k, skin, drift, self.config.tactile))(
             jax.random.split(k_base, self.config.tactile.num_baseline_readings))
-        info = {"rng": rng, "ee_target": ee_target, "tactile_baseline": tactile.baseline(readings),
+        info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tactile_baseline": tactile.baseline(readings),
                 "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
                 "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32)}
         metrics = {"success": jnp.array(0.0), "reward_success": jnp.array(0.0), "reward_distance": jnp.array(0.0),
@@ -239,6 +270,29 @@ class VisuotactileEnv:
         ctrl = ctrl.at[4].set(self._gripper_target(self.task.gripper_start))
         return data.replace(qpos=qpos, ctrl=ctrl)
 
+    def _place_scene(self, data: mjx.Data, target: jax.Array, rng: jax.Array) -> mjx.Data:
+        """Moves the target to `target` (world, m) and shows one of the setting's scenes (if any)."""
+        m = self.mj_model
+        mocap_pos, mocap_quat, qpos = data.mocap_pos, data.mocap_quat, data.qpos
+        if self.task.world.target_mocap:
+            mocap_pos = mocap_pos.at[m.body_mocapid[m.body(self._target_body).id]].set(target)
+        else:  # a loose target: its free joint's position, keeping its height above the target frame
+            adr = m.joint(m.body(self._target_body).jntadr[0]).qposadr[0]
+            qpos = qpos.at[adr: adr + 2].set(target[:2] + self._init_qpos[adr: adr + 2] - self.task.world.target_pos[:2])
+        scenes = self.setting.scenes
+        if scenes:
+            shown = jax.random.randint(rng, (), 0, len(scenes))
+            for index in range(len(scenes)):
+                cover = m.body_mocapid[m.body(f"scene{index}/cover").id]
+                clutter = m.body_mocapid[m.body(f"scene{index}/clutter").id]
+                visible = shown == index
+                mocap_pos = mocap_pos.at[cover].set(jnp.where(visible, jnp.zeros(3), jnp.asarray(HIDDEN)))
+                mocap_pos = mocap_pos.at[clutter].set(
+                    jnp.where(visible, target.at[2].set(0.0), jnp.asarray(HIDDEN)))
+            quats = jnp.asarray(np.stack([v.light_quat() for v in scenes]))
+            mocap_quat = mocap_quat.at[m.body_mocapid[m.body("light_rig").id]].set(quats[shown])
+        return data.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat, qpos=qpos)
+
     def _joint_targets(self, ee_target: jax.Array) -> jax.Array:
         """Hand joint targets from an EE target (x, y, z, yaw) in the world frame."""
         return ee_target - jnp.concatenate([jnp.asarray(self._hand_origin), jnp.zeros(1)])
@@ -265,7 +319,7 @@ class VisuotactileEnv:
         c = self.config
         data = state.data
         raw = tactile.read(rng, data.qpos[self._skin_qadr], state.info["tactile_drift"], c.tactile)
-        privileged = self.task.privileged(self.mj_model, data)
+        privileged = self.task.privileged(self.mj_model, data, state.info["target_pos"])
         privileged = {**privileged, "ee_pose": self.ee_pose(data)}
         success = self.task.success(self.mj_model, data, privileged)
         distance = jnp.sum(jnp.abs(privileged["tool_pos"] - privileged["goal_pos"]))
@@ -281,25 +335,28 @@ class VisuotactileEnv:
                              metrics=metrics)
 
     def render(self, data: mjx.Data) -> dict[str, jax.Array]:
-        """Renders the wrist camera of a batch of `num_worlds` worlds (data with a leading batch axis).
+        """Renders the cameras of a batch of `num_worlds` worlds (data with a leading batch axis).
 
-        Returns wrist_rgb uint8 (B, H, W, 3), wrist_seg int32 Semantic classes (B, H, W) and, with
-        render_depth, wrist_depth float32 (B, H, W) in metres. The Warp renderer owns per-world buffers sized
-        at construction, so it runs on the whole batch outside `jax.vmap` (the `Batched` wrapper calls it).
+        Returns, for the wrist camera (prefix `wrist_`) and, with third_person_size > 0, the fixed
+        third-person camera (prefix `third_`): `_rgb` uint8 (B, H, W, 3), `_seg` int32 Semantic classes
+        (B, H, W) and, with render_depth, `_depth` float32 (B, H, W) in metres along the optical axis. The
+        Warp renderer owns per-world buffers sized at construction, so it runs on the whole batch outside
+        `jax.vmap` (the `Batched` wrapper calls it).
         """
-        size = self.config.image_size
         render_data = data if self.config.impl == "warp" else self._to_render_data(data)
         rc = self._render_context.pytree()
         render_data = mjx.refit_bvh(self._render_model, render_data, rc)
         rgb, depth, seg, _ = mjx.render_with_segmentation(self._render_model, render_data, rc)
-        n, adr = size * size, self._pixel_adr
-        packed = rgb[:, adr["rgb"]: adr["rgb"] + n].reshape(-1, size, size)
-        wrist_rgb = jnp.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF], axis=-1).astype(jnp.uint8)
-        geom = seg[:, adr["seg"]: adr["seg"] + n, 0].reshape(-1, size, size)
-        geom = jnp.where(geom < 0, self.mj_model.ngeom, geom)
-        out = {"wrist_rgb": wrist_rgb, "wrist_seg": self._semantic[geom]}
-        if self.config.render_depth:
-            out["wrist_depth"] = depth[:, adr["depth"]: adr["depth"] + n].reshape(-1, size, size)
+        out = {}
+        for camera, (prefix, size) in self._cameras.items():
+            n, adr = size * size, self._pixel_adr[camera]
+            packed = rgb[:, adr["rgb"]: adr["rgb"] + n].reshape(-1, size, size)
+            out[f"{prefix}_rgb"] = jnp.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF],
+                                             axis=-1).astype(jnp.uint8)
+            geom = seg[:, adr["seg"]: adr["seg"] + n, 0].reshape(-1, size, size)
+            out[f"{prefix}_seg"] = self._semantic[jnp.where(geom < 0, self.mj_model.ngeom, geom)]
+            if self.config.render_depth:
+                out[f"{prefix}_depth"] = depth[:, adr["depth"]: adr["depth"] + n].reshape(-1, size, size)
         return out
 
     def _to_render_data(self, data: mjx.Data) -> mjx.Data:

@@ -28,6 +28,7 @@ class Task:
     Attributes:
       name: registry name.
       world: the MJCF composition (target, tool, contact pairs, scene hooks).
+      target_body: the target's body, placed per world by a reset (a mocap body, or a free one).
       start_offset: centre of the start region of the hand's end-effector point (the `hand/ee` site),
         relative to the target frame.
       start_half_extent: half sizes (x, y, z) of the start box around `start_offset`.
@@ -38,14 +39,17 @@ class Task:
 
     name: str
     world: WorldSpec
+    target_body: str
     start_offset: tuple[float, float, float]
     start_half_extent: tuple[float, float, float]
     start_yaw: float
     gripper_action: bool
     gripper_start: float
 
-    def privileged(self, model: mujoco.MjModel, data) -> dict[str, jax.Array]:
-        """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres."""
+    def privileged(self, model: mujoco.MjModel, data, target_pos: jax.Array) -> dict[str, jax.Array]:
+        """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres.
+
+        `target_pos` is where the reset put the target's frame."""
         raise NotImplementedError
 
     def success(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array]) -> jax.Array:
@@ -64,7 +68,7 @@ class UsbInsertion(Task):
     depth_tolerance: float = 0.001
     max_tilt: float = 0.1
 
-    def privileged(self, model, data):
+    def privileged(self, model, data, target_pos):
         tip = model.site("tool/tip").id
         bottom = model.site("target/port_bottom").id
         plug = model.body("tool/plug").id
@@ -72,7 +76,7 @@ class UsbInsertion(Task):
             "tool_pos": data.site_xpos[tip],
             "tool_quat": data.xquat[plug],
             "goal_pos": data.site_xpos[bottom],
-            "target_pos": data.xpos[model.body("target/port").id],
+            "target_pos": target_pos,
         }
 
     def success(self, model, data, privileged):
@@ -90,14 +94,14 @@ class PickBlock(Task):
 
     lift_height: float = 0.05
 
-    def privileged(self, model, data):
+    def privileged(self, model, data, target_pos):
         block = model.body("target/block").id
-        start = jnp.asarray(model.body("target/block").pos)  # compiled: includes the target frame's offset
+        rest = target_pos + jnp.asarray(model.body("target/block").pos) - jnp.asarray(self.world.target_pos)
         return {
             "tool_pos": data.xpos[block],
             "tool_quat": data.xquat[block],
-            "goal_pos": start + jnp.array([0.0, 0.0, self.lift_height]),
-            "target_pos": start,
+            "goal_pos": rest + jnp.array([0.0, 0.0, self.lift_height]),
+            "target_pos": target_pos,
         }
 
     def success(self, model, data, privileged):
@@ -115,13 +119,13 @@ def make_task(name: str, world_overrides: dict | None = None) -> Task:
     if name == "usb":
         world = WorldSpec(target_file="usb_port.xml", tool_file="usb_plug.xml", pairs=USB_PAIRS)
         # The ee site is 0.099 m above the plug tip; the tip starts 10 cm above the port entrance (z = 0.025).
-        return UsbInsertion(name="usb", world=dataclasses.replace(world, **overrides),
+        return UsbInsertion(name="usb", world=dataclasses.replace(world, **overrides), target_body="target/port",
                             start_offset=(0.0, 0.0, 0.025 + 0.10 + 0.099), start_half_extent=(0.03, 0.03, 0.0),
                             start_yaw=0.05, gripper_action=False, gripper_start=1.0)
     if name == "pick":
-        world = WorldSpec(target_file="block.xml", pairs=PICK_PAIRS)
+        world = WorldSpec(target_file="block.xml", pairs=PICK_PAIRS, target_mocap=False)
         # The finger pads' centres are 0.069 m below the ee site; they start 10 cm above the block's top.
-        return PickBlock(name="pick", world=dataclasses.replace(world, **overrides),
+        return PickBlock(name="pick", world=dataclasses.replace(world, **overrides), target_body="target/block",
                          start_offset=(0.0, 0.0, 0.04 + 0.10 + 0.069), start_half_extent=(0.03, 0.03, 0.0),
                          start_yaw=0.05, gripper_action=True, gripper_start=0.0)
     raise ValueError(f"unknown task {name!r}; known tasks: usb, pick")

@@ -5,9 +5,11 @@ separate MJCF files; `build_model` attaches them with `mujoco.MjSpec` and adds t
 Collisions are opt-in (every geom has contype = conaffinity = 0): listing the pairs keeps the contact count,
 and so the cost of a physics step, as small as the task allows.
 
-Hooks for the settings of later issues live here as data: the target's position (`WorldSpec.target_pos`),
-extra distractor bodies (`WorldSpec.distractors`), the table texture (`WorldSpec.table_texture`, an image
-file) and the lights (`WorldSpec.light_diffuse`).
+What the evaluation settings vary is data here: the target is a mocap body (`WorldSpec.target_mocap`) whose
+position a reset sets per world; each cluttered configuration (`SceneVariant`) is a pair of mocap bodies —
+a textured cover over the mat and backdrop, and the distractors around the target — parked under the
+table until a reset shows them; the key light hangs from the mocap body `light_rig`; a user's image can
+replace the green of the mat and backdrop (`WorldSpec.background_image`).
 """
 
 from __future__ import annotations
@@ -44,26 +46,52 @@ class Distractor:
 
 
 @dataclasses.dataclass(frozen=True)
+class SceneVariant:
+    """One cluttered configuration: distractors (positions relative to the training target), a procedural
+    texture for the table and backdrop (MuJoCo builtin: checker / gradient, two colours), and the key
+    light's rotation about the world z then x axes (rad)."""
+
+    distractors: tuple[Distractor, ...]
+    texture: str
+    rgb1: tuple[float, float, float]
+    rgb2: tuple[float, float, float]
+    light_yaw: float
+    light_pitch: float
+
+    def light_quat(self) -> np.ndarray:
+        """The light rig's orientation (w, x, y, z)."""
+        cz, sz = np.cos(self.light_yaw / 2), np.sin(self.light_yaw / 2)
+        cx, sx = np.cos(self.light_pitch / 2), np.sin(self.light_pitch / 2)
+        return np.array([cz * cx, cz * sx, sz * sx, sz * cx])  # q_z(yaw) * q_x(pitch)
+
+
+HIDDEN = (0.0, 0.0, -2.0)  # where unused scene bodies wait: under the table, out of every camera's view
+
+
+@dataclasses.dataclass(frozen=True)
 class WorldSpec:
     """What goes into one task's world. Paths are relative to `assets/`.
 
     Attributes:
       target_file: MJCF whose first body is the target (port, socket, block); attached at `target_pos`.
-      target_pos: world position of the target's frame, metres.
+      target_pos: world position of the target's frame at the training position, metres.
+      target_mocap: the target is a static mocap body (moved per world by a reset); False for loose
+        targets such as the pick block, whose free joint a reset sets instead.
       tool_file: MJCF whose first body is the held tool, attached to the skin pad's `tool_mount`; or None.
       pairs: contact pairs as (geom name, geom name), names after prefixing ("tool/metal", "target/wall_xp",
         "hand/skin_pad", "table" ...).
-      distractors: static objects added to the world (class DISTRACTOR in `wrist_seg`).
-      table_texture: an image file (PNG) laid on the table and mat instead of the green colour; or None.
+      scenes: cluttered configurations built into the world (hidden until a reset shows one).
+      background_image: an image file laid on the mat and the backdrop instead of the green; or None.
       light_diffuse: diffuse intensity of the key light.
     """
 
     target_file: str
     target_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    target_mocap: bool = True
     tool_file: str | None = None
     pairs: tuple[tuple[str, str], ...] = ()
-    distractors: tuple[Distractor, ...] = ()
-    table_texture: str | None = None
+    scenes: tuple[SceneVariant, ...] = ()
+    background_image: str | None = None
     light_diffuse: float = 0.6
 
 
@@ -73,25 +101,46 @@ def build_model(world: WorldSpec) -> mujoco.MjModel:
     hand = mujoco.MjSpec.from_file(str(ASSETS / "hand.xml"))
     spec.worldbody.add_frame().attach_body(hand.body("hand"), "hand/", "")
     target = mujoco.MjSpec.from_file(str(ASSETS / world.target_file))
-    spec.worldbody.add_frame(pos=list(world.target_pos)).attach_body(target.worldbody.first_body(), "target/", "")
+    target_body = spec.worldbody.add_frame(pos=list(world.target_pos)).attach_body(
+        target.worldbody.first_body(), "target/", "")
+    target_body.mocap = world.target_mocap
     if world.tool_file is not None:
         tool = mujoco.MjSpec.from_file(str(ASSETS / world.tool_file))
         spec.site("hand/tool_mount").attach_body(tool.worldbody.first_body(), "tool/", "")
-    for item in world.distractors:
-        body = spec.worldbody.add_body(name=f"distractor/{item.name}", pos=list(item.pos))
-        body.add_geom(name=f"distractor/{item.name}", type=getattr(mujoco.mjtGeom, f"mjGEOM_{item.shape.upper()}"),
-                      size=list(item.size) + [0.0] * (3 - len(item.size)), rgba=list(item.rgba))
-    if world.table_texture is not None:
-        path = Path(world.table_texture).expanduser().resolve()
+    for index, variant in enumerate(world.scenes):
+        _add_scene(spec, index, variant)
+    if world.background_image is not None:
+        path = Path(world.background_image).expanduser().resolve()
         if not path.is_file():
-            raise FileNotFoundError(f"table_texture: no image file at {path}")
-        spec.add_texture(name="table_image", type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(path))
-        spec.material("green_mat").textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "table_image"
-        spec.material("green_mat").rgba = [1, 1, 1, 1]
+            raise FileNotFoundError(f"background_image: no image file at {path}")
+        spec.add_texture(name="background_image", type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(path))
+        for material in ("green_mat", "green_backdrop"):
+            spec.material(material).textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "background_image"
+            spec.material(material).rgba = [1, 1, 1, 1]
     spec.light("key_light").diffuse = [world.light_diffuse] * 3
     for geom1, geom2 in world.pairs:
         spec.add_pair(geomname1=geom1, geomname2=geom2)
     return spec.compile()
+
+
+def _add_scene(spec: mujoco.MjSpec, index: int, variant: SceneVariant) -> None:
+    """Adds the cover (mocap body `scene{index}/cover`) and the clutter (`scene{index}/clutter`), hidden."""
+    name = f"scene{index}"
+    spec.add_texture(name=f"{name}/texture", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=getattr(mujoco.mjtBuiltin, f"mjBUILTIN_{variant.texture.upper()}"),
+                     rgb1=list(variant.rgb1), rgb2=list(variant.rgb2), width=256, height=256)
+    material = spec.add_material(name=f"{name}/material", texrepeat=[6, 6])
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"{name}/texture"
+    cover = spec.worldbody.add_body(name=f"{name}/cover", pos=list(HIDDEN), mocap=True)
+    cover.add_geom(name=f"{name}/table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.42, 0.42, 0.0004],
+                   pos=[0, 0, 0.0004], material=f"{name}/material")
+    cover.add_geom(name=f"{name}/backdrop", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.0005, 0.6, 0.5],
+                   pos=[0.394, 0, 0.5], material=f"{name}/material")
+    clutter = spec.worldbody.add_body(name=f"{name}/clutter", pos=list(HIDDEN), mocap=True)
+    for item in variant.distractors:
+        size = list(item.size) + [0.0] * (3 - len(item.size))
+        clutter.add_geom(name=f"distractor/{index}/{item.name}", pos=list(item.pos), size=size,
+                         type=getattr(mujoco.mjtGeom, f"mjGEOM_{item.shape.upper()}"), rgba=list(item.rgba))
 
 
 def semantic_table(model: mujoco.MjModel) -> np.ndarray:
