@@ -1,6 +1,7 @@
 """Records scripted expert demonstrations at 30 Hz.
 
-  python experiments/collect.py --task usb --episodes 32 --out runs/usb/demos [--preset cpu] [--seed 0]
+  python experiments/collect.py --task usb --episodes 32 --out runs/usb/demos [--setting in_domain]
+      [--background IMAGE] [--preset cpu] [--seed 0] [--worlds 16]
 
 Writes the dataset described in vital_jax/data/episodes.py and DIR/summary.json.
 """
@@ -17,7 +18,7 @@ import jax
 import numpy as np
 
 from vital_jax.data.episodes import write_episode, write_json
-from vital_jax.envs import TASKS, experts
+from vital_jax.envs import SETTINGS, TASKS, experts
 from vital_jax.envs.rollout import jit_rollout, split_episodes
 
 
@@ -29,12 +30,15 @@ def main() -> None:
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--worlds", type=int, default=16, help="worlds simulated at once")
+    parser.add_argument("--setting", default="in_domain", choices=tuple(SETTINGS))
+    parser.add_argument("--background", default=None, help="an image file replacing the green mat and backdrop")
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     log = setup_logging()
     num_worlds = min(args.worlds, args.episodes)
-    env, act, num_steps = expert_env(args.task, args.preset, num_worlds)
+    env, act, num_steps = expert_env(args.task, args.preset, num_worlds, setting=args.setting,
+                                     background=args.background)
     args.out.mkdir(parents=True, exist_ok=True)
     rng = jax.random.PRNGKey(args.seed)
     written, successes, lengths, start = 0, 0, [], time.time()
@@ -49,13 +53,13 @@ def main() -> None:
             lengths.append(episode["length"] / EXPERT_HZ)
         log.info("%d/%d episodes, %d successes, %.0f s", written, args.episodes, successes, time.time() - start)
     write_json(args.out / "metadata.json", {
-        "format_version": 1, "task": args.task, "setting": "in_domain", "control_hz": EXPERT_HZ,
+        "format_version": 1, "task": args.task, "setting": args.setting, "background": args.background, "control_hz": EXPERT_HZ,
         "image_size": env.config.image_size, "wrist_intrinsics": env.intrinsics(), "episodes": written,
         "action_names": ["dx", "dy", "dz", "dyaw", "gripper"][: env.action_size],
         "action_units": ["m", "m", "m", "rad", "0 open .. 1 closed"][: env.action_size],
         "tactile_units": "uT, baseline-subtracted, [Bx, By, Bz] x 5 chips",
         "seg_classes": ["background", "target", "held", "gripper", "distractor"]})
-    summary = {"task": args.task, "episodes": written, "successes": int(successes),
+    summary = {"task": args.task, "setting": args.setting, "episodes": written, "successes": int(successes),
                "success_rate": successes / written, "mean_length_s": float(np.mean(lengths)),
                "seconds": time.time() - start}
     write_json(args.out / "summary.json", summary)

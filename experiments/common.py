@@ -12,7 +12,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vital_jax.envs import Batched, env_preset, experts, make_env  # noqa: E402
 
 EXPERT_HZ = 30.0
-EPISODE_SECONDS = {"usb": 10.0, "pick": 8.0}
+EPISODE_SECONDS = {"usb": 10.0, "plug": 10.0, "key": 10.0, "card": 10.0, "pick": 8.0}
+FAR_EXTRA_SECONDS = 8.0  # the expert's scripted reach from the far start
 
 
 def setup_logging() -> logging.Logger:
@@ -20,10 +21,12 @@ def setup_logging() -> logging.Logger:
     return logging.getLogger(Path(sys.argv[0]).stem)
 
 
-def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None = None):
+def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None = None, setting: str = "in_domain",
+               background: str | None = None):
     """Returns (Batched env at the expert rate, the one-world expert policy, the number of steps per episode)."""
     config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ)
     if image_size is not None:
         config = dataclasses.replace(config, image_size=image_size)
-    env = make_env(task, config, num_worlds)
-    return Batched(env), experts.make_expert(env), int(EPISODE_SECONDS[task] * EXPERT_HZ)
+    env = make_env(task, config, num_worlds, setting, background)
+    seconds = EPISODE_SECONDS[task] + (FAR_EXTRA_SECONDS if env.setting.far_start else 0.0)
+    return Batched(env), experts.make_expert(env), int(seconds * EXPERT_HZ)

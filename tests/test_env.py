@@ -25,7 +25,8 @@ def test_observation_spec(usb, first):
     assert obs["wrist_seg"].shape == (TEST_WORLDS, TEST_IMAGE, TEST_IMAGE) and obs["wrist_seg"].dtype == jnp.int32
     assert obs["wrist_depth"].shape == (TEST_WORLDS, TEST_IMAGE, TEST_IMAGE)
     assert obs["tactile"].shape == (TEST_WORLDS, 15) and obs["tactile"].dtype == jnp.float32
-    assert set(obs["privileged"]) == {"tool_pos", "tool_quat", "goal_pos", "target_pos", "ee_pose"}
+    assert set(obs["privileged"]) == {"tool_pos", "tool_quat", "goal_pos", "target_pos", "ee_pose", "tool_vel",
+                                      "tip_errors"}
     assert usb.env.action_size == 4
 
 

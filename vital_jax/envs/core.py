@@ -60,7 +60,8 @@ class EnvConfig:
       gripper_open, gripper_closed: finger joint targets, metres.
       success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
       tactile: sensor noise and drift.
-      naconmax_per_world, njmax: contact and constraint buffers (warp).
+      naconmax_per_world, njmax: contact and constraint buffers (warp); 0 sizes them from the model's
+        contact pairs (12 contacts a pair, for box-box with margin; 4 pyramid rows a contact; limits; equalities).
       max_qvel: a world whose |qvel| exceeds this (or becomes non-finite) has diverged.
     """
 
@@ -79,8 +80,8 @@ class EnvConfig:
     success_bonus: float = 10.0
     dense_scale: float = 10.0
     tactile: tactile.TactileConfig = tactile.TactileConfig()
-    naconmax_per_world: int = 48
-    njmax: int = 256
+    naconmax_per_world: int = 0
+    njmax: int = 0
     max_qvel: float = 100.0
 
 
@@ -132,10 +133,13 @@ class VisuotactileEnv:
         self._ee_site = m.site("hand/ee").id
         self._target_body = task.target_body
         self._semantic = jnp.asarray(semantic_table(m))
+        self._finger_start = self._finger_start_target()
         self._rest = mujoco.MjData(m)  # the settled start pose, with all derived quantities (host side)
         self._rest.qpos[:] = self._settled_qpos()
         mujoco.mj_forward(m, self._rest)
         self._init_qpos = jnp.asarray(self._rest.qpos)
+        # From the task's start site to the ee site at rest (hand at yaw 0), m.
+        self._start_site_to_ee = self._rest.site_xpos[self._ee_site] - self._site_or_body_pos(task.start_site)
         self.mjx_model = mjx.put_model(m, impl=config.impl)
         if config.impl == "warp":
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
@@ -155,6 +159,12 @@ class VisuotactileEnv:
         warp_rc = mjx_render_context.get(self._render_context.pytree())
         self._pixel_adr = {name: {kind: int(getattr(warp_rc, f"{kind}_adr").numpy()[active.index(name)])
                                   for kind in ("rgb", "seg", "depth")} for name in self._cameras}
+
+    def _site_or_body_pos(self, name: str) -> np.ndarray:
+        m = self.mj_model
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name) >= 0:
+            return self._rest.site_xpos[m.site(name).id].copy()
+        return self._rest.xpos[m.body(name).id].copy()
 
     def offset_below_ee(self, body: str) -> float:
         """Height (m) of the ee site above a hand body's origin at rest (e.g. "hand/skin_pad")."""
@@ -183,17 +193,28 @@ class VisuotactileEnv:
     # ---- construction helpers (host side, once) -------------------------------------------------------------
 
     def _settled_qpos(self) -> np.ndarray:
-        """qpos with the fingers at the start command and the skin sagged under the tool's weight (MuJoCo C)."""
+        """qpos with the fingers at their start and the skin sagged under the tool's weight (MuJoCo C)."""
         m = self.mj_model
         d = mujoco.MjData(m)
-        d.ctrl[m.actuator("hand/gripper").id] = self._gripper_target(self.task.gripper_start)
+        d.ctrl[m.actuator("hand/gripper").id] = self._finger_start
         for adr in (m.joint(j).qposadr[0] for j in FINGER_JOINTS):
-            d.qpos[adr] = d.ctrl[m.actuator("hand/gripper").id]
+            d.qpos[adr] = self._finger_start
         for _ in range(int(1.0 / m.opt.timestep)):
             mujoco.mj_step(m, d)
         qpos = d.qpos.copy()
         qpos[self._hand_qadr] = 0.0
         return qpos
+
+    def _finger_start_target(self) -> float:
+        """Finger joint target at reset (m): closed on the held tool's width, or the task's gripper command."""
+        if self.task.grip_width <= 0.0:
+            return float(self._gripper_target(self.task.gripper_start))
+        m = self.mj_model
+        d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, d)
+        pad = m.geom("hand/skin_pad").id
+        face = d.geom_xpos[pad][1] - m.geom_size[pad][1] - d.xpos[m.body("hand/hand").id][1]  # closed: pad face y
+        return max(0.0, 0.5 * self.task.grip_width - face)
 
     def _gripper_target(self, command):
         """Finger joint target (m) for a gripper command in [0 (open), 1 (closed)]."""
@@ -212,7 +233,8 @@ class VisuotactileEnv:
         if setting.far_start:
             centre, half = (jnp.asarray(v) for v in FAR_START)
         else:
-            centre, half = target + jnp.asarray(self.task.start_offset), jnp.asarray(self.task.start_half_extent)
+            centre = target + jnp.asarray(self.task.start_offset) + jnp.asarray(self._start_site_to_ee)
+            half = jnp.asarray(self.task.start_half_extent)
         ee = centre + jax.random.uniform(k_pos, (3,), minval=-half, maxval=half)
         yaw = jax.random.uniform(k_yaw, (), minval=-self.task.start_yaw, maxval=self.task.start_yaw)
         ee_target = jnp.concatenate([ee, yaw[None]])
@@ -224,7 +246,8 @@ class VisuotactileEnv:
         skin = qpos[self._skin_qadr]
         readings = jax.vmap(lambda k: tactile.read(k, skin, drift, self.config.tactile))(
             jax.random.split(k_base, self.config.tactile.num_baseline_readings))
-        info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tactile_baseline": tactile.baseline(readings),
+        tool_pos = self.task.privileged(self.mj_model, data, target)["tool_pos"]
+        info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tool_pos": tool_pos, "tactile_baseline": tactile.baseline(readings),
                 "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
                 "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32)}
         metrics = {"success": jnp.array(0.0), "reward_success": jnp.array(0.0), "reward_distance": jnp.array(0.0),
@@ -262,12 +285,13 @@ class VisuotactileEnv:
 
     def _make_data(self, qpos: jax.Array, ee_target: jax.Array) -> mjx.Data:
         if self.config.impl == "warp":
-            data = mjx.make_data(self.mj_model, impl="warp", naconmax=self.config.naconmax_per_world * self.num_worlds,
-                                 njmax=self.config.njmax)
+            contacts = self.config.naconmax_per_world or 12 * self.mj_model.npair
+            njmax = self.config.njmax or 4 * contacts + 2 * self.mj_model.njnt + 8 * self.mj_model.neq
+            data = mjx.make_data(self.mj_model, impl="warp", naconmax=contacts * self.num_worlds, njmax=njmax)
         else:
             data = mjx.make_data(self.mj_model, impl="jax")
         ctrl = jnp.zeros(self.mj_model.nu).at[:4].set(self._joint_targets(ee_target))
-        ctrl = ctrl.at[4].set(self._gripper_target(self.task.gripper_start))
+        ctrl = ctrl.at[4].set(self._finger_start)
         return data.replace(qpos=qpos, ctrl=ctrl)
 
     def _place_scene(self, data: mjx.Data, target: jax.Array, rng: jax.Array) -> mjx.Data:
@@ -278,7 +302,8 @@ class VisuotactileEnv:
             mocap_pos = mocap_pos.at[m.body_mocapid[m.body(self._target_body).id]].set(target)
         else:  # a loose target: its free joint's position, keeping its height above the target frame
             adr = m.joint(m.body(self._target_body).jntadr[0]).qposadr[0]
-            qpos = qpos.at[adr: adr + 2].set(target[:2] + self._init_qpos[adr: adr + 2] - self.task.world.target_pos[:2])
+            rest_xy = self._init_qpos[adr: adr + 2] - jnp.asarray(self.task.world.target_pos[:2])
+            qpos = qpos.at[adr: adr + 2].set(target[:2] + rest_xy)
         scenes = self.setting.scenes
         if scenes:
             shown = jax.random.randint(rng, (), 0, len(scenes))
@@ -321,14 +346,16 @@ class VisuotactileEnv:
         raw = tactile.read(rng, data.qpos[self._skin_qadr], state.info["tactile_drift"], c.tactile)
         privileged = self.task.privileged(self.mj_model, data, state.info["target_pos"])
         privileged = {**privileged, "ee_pose": self.ee_pose(data)}
-        success = self.task.success(self.mj_model, data, privileged)
+        tool_vel = (privileged["tool_pos"] - state.info["tool_pos"]) / self.ctrl_dt
+        privileged = {**privileged, "tool_vel": tool_vel}
+        success = self.task.success(self.mj_model, data, privileged, self.ctrl_dt)
         distance = jnp.sum(jnp.abs(privileged["tool_pos"] - privileged["goal_pos"]))
         reward_success = c.success_bonus * success
         reward_distance = -c.dense_scale * distance
         obs = {**state.obs, "tactile": (raw - state.info["tactile_baseline"]).astype(jnp.float32),
                "privileged": jax.tree.map(lambda x: x.astype(jnp.float32), privileged)}
         terminated = success | state.info["failed"]
-        info = {**state.info, "terminated": terminated}
+        info = {**state.info, "terminated": terminated, "tool_pos": privileged["tool_pos"]}
         metrics = {**state.metrics, "success": success.astype(jnp.float32), "reward_success": reward_success,
                    "reward_distance": reward_distance}
         return state.replace(obs=obs, reward=reward_success + reward_distance, done=terminated, info=info,

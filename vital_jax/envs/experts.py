@@ -74,16 +74,17 @@ def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: Exper
     return action, state.replace(rng=rng, pause=jnp.maximum(pause - 1, 0))
 
 
-def usb_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
-    """Aligns the plug over the port by eye, descends, and, when the skin feels the rim, stops pushing and
-    slides the plug sideways until it drops in; then pushes it home."""
+def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+    """Aligns the tool over the hole by eye, descends, and, when the skin feels the rim, stops pushing and
+    slides the tool sideways until it drops in; then pushes it home (USB, plug, key)."""
     step = env.config.max_speed / env.config.control_hz
     feel = 5.0 * env.config.tactile.noise_std  # µT: a touch the operator notices
+    depth = env.task.depth
 
     def act(obs, state: ExpertState):
         p = obs["privileged"]
         tip, bottom, ee = p["tool_pos"], p["goal_pos"], p["ee_pose"]
-        entrance_z = bottom[2] + 0.012
+        entrance_z = bottom[2] + depth
         xy_err = bottom[:2] - tip[:2]
         aligned = jnp.linalg.norm(xy_err) < state.align
         touching = jnp.max(jnp.abs(obs["tactile"])) > feel
@@ -98,6 +99,40 @@ def usb_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         xyz = jnp.concatenate([jnp.clip(xy_gain * xy_err, -step, step), z_cmd[None]])
         dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
         return _teleop(xyz, dyaw, ee[3], state, config, step)
+
+    return act
+
+
+def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+    """Lines the card up over the slot's start, lowers it until its edge is 2 mm above the floor (by feel
+    when it touches first), then swipes it along the slot at a steady pace inside the reader's window."""
+    step = env.config.max_speed / env.config.control_hz
+    task = env.task
+    swipe_step = 0.6 * task.speed_window[0] / env.config.control_hz + 0.4 * task.speed_window[1] / env.config.control_hz
+
+    def act(obs, state: ExpertState):
+        p = obs["privileged"]
+        stripe, goal, ee = p["tool_pos"], p["goal_pos"], p["ee_pose"]
+        target_z = goal[2]  # mid read zone
+        start_x = goal[0] - 2 * task.half_length - 0.02  # the whole stripe before the head
+        y_err = goal[1] - stripe[1]
+        lined_up = (jnp.abs(y_err) < 0.6 * state.align) & (jnp.abs(ee[3]) < 0.01)
+        # Phase 0: above the slot start; 1: lower into the slot; 2: swipe.
+        x_goal = jnp.where(state.phase < 2, start_x, goal[0] + 0.03)
+        z_goal = jnp.where(state.phase == 0, target_z + 0.02, target_z)
+        x_cmd = jnp.where(state.phase < 2, jnp.clip(0.7 * (x_goal - stripe[0]), -step, step), swipe_step)
+        z_cmd = jnp.clip(z_goal - stripe[2], -0.5 * step, step)
+        y_cmd = jnp.clip(0.7 * y_err, -step, step) * (state.phase < 2)
+        xyz = jnp.stack([x_cmd, y_cmd, z_cmd])
+        advance = jnp.select([state.phase == 0, state.phase == 1],
+                             [lined_up & (jnp.abs(start_x - stripe[0]) < 0.003),
+                              jnp.abs(target_z - stripe[2]) < 0.0015], False)
+        dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
+        action, state = _teleop(xyz, dyaw, ee[3], state, config, step)
+        # The swipe is one smooth stroke: no hesitation or gain once it has started.
+        action = jnp.where(state.phase == 2, jnp.concatenate([_to_ee_frame(xyz, ee[3]), dyaw[None]]), action)
+        state = state.replace(phase=state.phase + advance, timer=jnp.where(advance, 0, state.timer + 1))
+        return action, state
 
     return act
 
@@ -132,7 +167,8 @@ def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     return act
 
 
-EXPERTS = {"usb": usb_expert, "pick": pick_expert}
+EXPERTS = {"usb": insertion_expert, "plug": insertion_expert, "key": insertion_expert, "card": card_expert,
+           "pick": pick_expert}
 
 
 def make_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):

@@ -83,6 +83,7 @@ class WorldSpec:
       scenes: cluttered configurations built into the world (hidden until a reset shows one).
       background_image: an image file laid on the mat and the backdrop instead of the green; or None.
       light_diffuse: diffuse intensity of the key light.
+      wrist_camera: (pos, xyaxes) of the wrist camera in the hand frame, or None for hand.xml's mount.
     """
 
     target_file: str
@@ -93,12 +94,16 @@ class WorldSpec:
     scenes: tuple[SceneVariant, ...] = ()
     background_image: str | None = None
     light_diffuse: float = 0.6
+    wrist_camera: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
 
 def build_model(world: WorldSpec) -> mujoco.MjModel:
     """Returns the compiled MjModel of `world` (hand bodies prefixed "hand/", tool "tool/", target "target/")."""
     spec = mujoco.MjSpec.from_file(str(ASSETS / "scene.xml"))
     hand = mujoco.MjSpec.from_file(str(ASSETS / "hand.xml"))
+    if world.wrist_camera is not None:
+        camera = hand.camera("wrist")
+        camera.pos, camera.alt.xyaxes = list(world.wrist_camera[0]), list(world.wrist_camera[1])
     spec.worldbody.add_frame().attach_body(hand.body("hand"), "hand/", "")
     target = mujoco.MjSpec.from_file(str(ASSETS / world.target_file))
     target_body = spec.worldbody.add_frame(pos=list(world.target_pos)).attach_body(
