@@ -17,8 +17,8 @@ from vital_jax.envs.world import WorldSpec
 
 
 def _tilt(xmat: jax.Array) -> jax.Array:
-    """Angle (rad) between a body's z axis and the world's z axis, from its (3, 3) rotation matrix."""
-    return jnp.arccos(jnp.clip(xmat[2, 2], -1.0, 1.0))
+    """Angle (rad) between a body's z axis and the world's z axis, from its rotation matrix ((3, 3) or (9,))."""
+    return jnp.arccos(jnp.clip(jnp.reshape(xmat, (3, 3))[2, 2], -1.0, 1.0))
 
 
 @dataclasses.dataclass(frozen=True)
