@@ -131,7 +131,7 @@ class VisuotactileEnv:
         self._skin_qadr = np.array([m.joint(j).qposadr[0] for j in SKIN_JOINTS])
         self._hand_origin = m.body("hand/hand").pos.copy()
         self._ee_site = m.site("hand/ee").id
-        self._target_body = task.target_body
+        self._target_body = self.task.target_body
         self._semantic = jnp.asarray(semantic_table(m))
         self._finger_start = self._finger_start_target()
         self._rest = mujoco.MjData(m)  # the settled start pose, with all derived quantities (host side)
@@ -247,8 +247,8 @@ class VisuotactileEnv:
         readings = jax.vmap(lambda k: tactile.read(k, skin, drift, self.config.tactile))(
             jax.random.split(k_base, self.config.tactile.num_baseline_readings))
         tool_pos = self.task.privileged(self.mj_model, data, target)["tool_pos"]
-        info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tool_pos": tool_pos, "tactile_baseline": tactile.baseline(readings),
-                "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
+        info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tool_pos": tool_pos,
+                "tactile_baseline": tactile.baseline(readings), "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
                 "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32)}
         metrics = {"success": jnp.array(0.0), "reward_success": jnp.array(0.0), "reward_distance": jnp.array(0.0),
                    "bad_actions": jnp.array(0.0), "diverged": jnp.array(0.0)}
