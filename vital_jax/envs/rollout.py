@@ -6,6 +6,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from vital_jax.envs.wrappers import Batched
 
@@ -57,8 +58,6 @@ def split_episodes(trajectory: dict, stop_on_success: bool = True) -> list[dict]
     Each episode holds the recorded observations and actions for steps 0..L-1 (L = first success + 1, or
     the whole rollout), `success` (bool) and `length` (L).
     """
-    import numpy as np
-
     host = jax.tree.map(np.asarray, trajectory)
     episodes = []
     for world in range(host["success"].shape[1]):
