@@ -4,7 +4,7 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install train test bench show clean
+.PHONY: install train baselines test bench show clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -54,6 +54,25 @@ $(RUN)/eval/vital_%.json: $(RUN)/rl/done
 
 $(RUN)/eval/rlpd_%.json: $(RUN)/rlpd/done
 	$(PY) experiments/eval.py --checkpoint $(RUN)/rlpd --setting $* --episodes $(EVAL_EPISODES) --json $@
+
+# The paper's BC baselines beside ViTaL-BC (issue table 1): BAKU (vision only) and ViSk (vision + touch), trained
+# on the same demonstrations and evaluated in the same settings; `make baselines` adds them to the report.
+BASELINES := baku visk
+define baseline_rules
+$(RUN)/$(1)/done: $(RUN)/demos/metadata.json
+	$(PY) experiments/train_bc.py --task $(TASK) --method $(1) --preset $(PRESET) --data $(RUN)/demos --out $(RUN)/$(1)
+	touch $$@
+
+$(RUN)/eval/$(1)_%.json: $(RUN)/$(1)/done
+	$(PY) experiments/eval.py --checkpoint $(RUN)/$(1) --setting $$* --episodes $(EVAL_EPISODES) --json $$@
+endef
+$(foreach method,$(BASELINES),$(eval $(call baseline_rules,$(method))))
+BASELINE_EVALS := $(foreach m,$(BASELINES),$(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/$(m)_$(s).json))
+
+baselines: install
+	@mkdir -p $(RUN) && test -f $(RUN)/started_at || date +%s > $(RUN)/started_at
+	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(RUN)/eval/vital_bc_in_domain.json $(RUN)/eval/vital_bc_scene.json
+	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)

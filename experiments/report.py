@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from vital_jax.data import write_json  # noqa: E402
 
-METHOD_ORDER = ("vital_bc", "vital", "rlpd")
+METHOD_ORDER = ("baku", "visk", "vital_bc", "vital", "rlpd")
 NAMES = {"vital_bc": "ViTaL-BC", "vital": "ViTaL (BC + residual RL)", "rlpd": "RLPD", "baku": "BAKU",
          "visk": "ViSk"}
 

@@ -13,13 +13,16 @@ import pytest
 from vital_jax.models import (ActionHead, BCModelConfig, BCPolicy, CausalTransformer, ResNetEncoder, TactileMLP,
                               bc_loss_fn, bc_model_preset, example_inputs, param_count,
                               train_step_flops_per_sample)
+from vital_jax.models.resnet import spatial_softmax
 
 # Two stages keep the last feature map at 4x4 px: at 1x1, GroupNorm over 2 values per group would amplify
 # float rounding (from batching) far above the tolerances below.
 TINY = BCModelConfig(image_size=32, encoder_width=8, stage_sizes=(1, 1), hidden=16, layers=1, heads=2,
                      transformer_width=16, chunk=10, action_dim=4)
-# Visual only (BAKU), a history of 3 steps, and a transformer width unlike `hidden` (an input projection).
-VISUAL = dataclasses.replace(TINY, stage_sizes=(2, 1), use_tactile=False, transformer_width=24, heads=3, history=3)
+# Visual only (BAKU), a history of 3 steps, a transformer width unlike `hidden` (an input projection), and the
+# spatial-softmax readout.
+VISUAL = dataclasses.replace(TINY, stage_sizes=(2, 1), use_tactile=False, transformer_width=24, heads=3, history=3,
+                             image_pool="spatial_softmax")
 BATCH = 2
 
 # torchvision's resnet18 has 11,689,512 parameters, of which its 512 -> 1000 classifier holds 513,000.
@@ -39,6 +42,8 @@ def resnet_count(config: BCModelConfig) -> int:
             if (stage > 0 and block == 0) or channels_in != channels:
                 count += channels_in * channels + 2 * channels
             channels_in = channels
+    if config.image_pool == "spatial_softmax":  # a temperature; an (x, y) keypoint per channel
+        return count + 1 + 2 * channels_in * config.hidden + config.hidden
     return count + channels_in * config.hidden + config.hidden
 
 
@@ -108,6 +113,26 @@ def test_resnet_encoder_shape():
     assert features.shape == (BATCH, 3, TINY.hidden)
     # Leading dims are flattened, not mixed: encoding one image alone gives the same feature.
     np.testing.assert_allclose(apply(variables, rgb[1, 2]), features[1, 2], atol=1e-5)
+
+
+def test_spatial_softmax_matches_a_reference_loop():
+    x = np.asarray(jax.random.normal(jax.random.key(5), (2, 3, 5, 4))) * 3
+    temperature = 0.7
+    expected = np.zeros((2, 8))
+    for n in range(2):
+        for c in range(4):
+            logits = x[n, :, :, c] / temperature
+            weights = np.exp(logits - logits.max())
+            weights /= weights.sum()
+            for i in range(3):  # rows: y
+                for j in range(5):  # columns: x
+                    expected[n, c] += weights[i, j] * ((j + 0.5) / 5 * 2 - 1)
+                    expected[n, 4 + c] += weights[i, j] * ((i + 0.5) / 3 * 2 - 1)
+    np.testing.assert_allclose(spatial_softmax(jnp.asarray(x), temperature), expected, atol=1e-6)
+    # A sharp peak reads out as its cell's centre: column 4 of 5 and row 0 of 3.
+    peak = np.zeros((1, 3, 5, 1), np.float32)
+    peak[0, 0, 4, 0] = 100.0
+    np.testing.assert_allclose(spatial_softmax(jnp.asarray(peak), 1.0), [[0.8, -2 / 3]], atol=1e-6)
 
 
 def test_tactile_mlp_and_action_head_shapes():

@@ -69,16 +69,21 @@ class BCConfig:
 def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
     """The named preset for `method` and a task with `action_dim` action values.
 
-    "paper": the paper's hyperparameters (Adam 1e-4, batch 256, 128 px, ResNet-18, 20k updates).
-    "cpu": the same code sized for a 2-core CPU: the cpu model (64 px), batch 64, 3k updates.
+    "paper": the paper's hyperparameters (Adam 1e-4, batch 256, 128 px, ResNet-18, 20k updates), with the
+      paper's random crop (a shift of up to 4 px) and colour jitter.
+    "cpu": the same code sized for a 2-core CPU: the cpu model (64 px), batch 64, 3k updates, colour jitter
+      but no random shift. A shift moves the target in the wrist image while the label stays, and where the
+      target sits relative to the fixed gripper is the cue this policy servoes on: on USB with 32
+      demonstrations, a shift of 1 px (2 px at 128) cut held-out R^2 of the lateral actions from 0.77-0.83 to
+      0.41-0.60, and in-domain success from 7/25 to 1/25 (README, "BC design choices").
     """
     model = dataclasses.replace(bc_model_preset(preset), use_tactile=method != "baku", action_dim=action_dim)
     augment_config = AugmentConfig(semantic=method == "vital_bc")
     if preset == "paper":
         return BCConfig(method, preset, model, augment_config)
     if preset == "cpu":
-        return BCConfig(method, preset, model, augment_config, batch_size=64, iterations=3_000, eval_every=1_000,
-                        checkpoint_every=500, log_every=50)
+        return BCConfig(method, preset, model, dataclasses.replace(augment_config, crop_pad=0), batch_size=64,
+                        iterations=3_000, eval_every=1_000, checkpoint_every=500, log_every=50)
     raise ValueError(f"unknown preset {preset!r}; known: cpu, paper")
 
 

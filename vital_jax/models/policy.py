@@ -20,6 +20,7 @@ class BCModelConfig:
       image_size: side of the square wrist images, pixels.
       encoder_width: channels of the ResNet stem (64 for ResNet-18); stage k has encoder_width * 2**k.
       stage_sizes: BasicBlocks per ResNet stage ((2, 2, 2, 2) is ResNet-18).
+      image_pool: the ResNet's readout, "mean" (global average pool, as torchvision) or "spatial_softmax".
       hidden: size of the image and tactile features and of the MLP hidden layers (paper: 256).
       tactile_dim: values in one AnySkin reading (5 magnetometers x 3 axes).
       use_tactile: feed a tactile token (ViSk / ViTaL) or not (BAKU).
@@ -33,6 +34,7 @@ class BCModelConfig:
     image_size: int = 128
     encoder_width: int = 64
     stage_sizes: tuple[int, ...] = (2, 2, 2, 2)
+    image_pool: str = "mean"
     hidden: int = 256
     tactile_dim: int = 15
     use_tactile: bool = True
@@ -59,15 +61,16 @@ def bc_model_preset(name: str) -> BCModelConfig:
     """Returns a fresh BCModelConfig.
 
     "paper": ResNet-18 (width 64) at 128 px, hidden 256, transformer 8 layers x 4 heads x 256, chunk 10.
-    "cpu": sized for a 2-core CPU: a ResNet-10 layout (one BasicBlock a stage) at width 16 and 64 px,
-      hidden 128, transformer 4 layers x 4 heads x 128, chunk 10. One block a stage trains about 1.6x faster
-      than two here, for a third fewer FLOPs: small convolutions run far below the CPU's matmul peak.
+    "cpu": sized for a 2-core CPU: three ResNet stages of one BasicBlock at width 16 and 64 px, read out by a
+      spatial softmax over the last 4 x 4 map, hidden 128, transformer 4 layers x 4 heads x 128, chunk 10.
+      One block a stage trains about 1.6x faster than two here: small convolutions run far below the CPU's
+      matmul peak. A fourth stage would leave a 2 x 2 map, too coarse to locate the target on.
     """
     if name == "paper":
         return BCModelConfig()
     if name == "cpu":
-        return BCModelConfig(image_size=64, encoder_width=16, stage_sizes=(1, 1, 1, 1), hidden=128, layers=4, heads=4,
-                             transformer_width=128)
+        return BCModelConfig(image_size=64, encoder_width=16, stage_sizes=(1, 1, 1), image_pool="spatial_softmax",
+                             hidden=128, layers=4, heads=4, transformer_width=128)
     raise ValueError(f"unknown BC model preset {name!r}; known: cpu, paper")
 
 
@@ -85,7 +88,7 @@ class BCPolicy(nn.Module):
 
     def setup(self):
         c = self.config
-        self.image_encoder = ResNetEncoder(c.stage_sizes, c.encoder_width, c.hidden)
+        self.image_encoder = ResNetEncoder(c.stage_sizes, c.encoder_width, c.hidden, c.image_pool)
         if c.use_tactile:
             self.tactile_encoder = TactileMLP(c.hidden)
         self.action_token = self.param("action_token", nn.initializers.normal(INIT_STD), (c.hidden,))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import jax
 import jax.numpy as jnp
 from flax import linen as nn
 
@@ -48,21 +49,47 @@ class BasicBlock(nn.Module):
         return nn.relu(y + residual)
 
 
+POOLS = ("mean", "spatial_softmax")
+
+
+def spatial_softmax(x: jnp.ndarray, temperature: jnp.ndarray) -> jnp.ndarray:
+    """Expected image coordinates of each channel's softmax over space (Levine et al. 2016's keypoints).
+
+    x (N, H, W, C) -> (N, 2 C): per channel, softmax(x / temperature) over the H x W cells weights the cell
+    centres, in [-1, 1] (x then y; -1 is the left / top edge of the map)."""
+    n, h, w, c = x.shape
+    weights = jax.nn.softmax(x.reshape(n, h * w, c) / temperature, axis=1)
+    xs = (jnp.arange(w) + 0.5) / w * 2 - 1
+    ys = (jnp.arange(h) + 0.5) / h * 2 - 1
+    grid_x = jnp.tile(xs, h)  # row-major cells: x varies fastest
+    grid_y = jnp.repeat(ys, w)
+    return jnp.concatenate([jnp.einsum("nkc,k->nc", weights, grid_x),
+                            jnp.einsum("nkc,k->nc", weights, grid_y)], axis=-1)
+
+
 class ResNetEncoder(nn.Module):
-    """ResNet image encoder: 7x7/2 stem, 3x3/2 max-pool, BasicBlock stages, global average pool, linear.
+    """ResNet image encoder: 7x7/2 stem, 3x3/2 max-pool, BasicBlock stages, a pooling readout, linear.
 
     Stage k has `width * 2**k` channels and, except the first, starts with a stride-2 block; stage_sizes
-    (2, 2, 2, 2) with width 64 is ResNet-18 (with GroupNorm). Randomly initialised.
+    (2, 2, 2, 2) with width 64 and mean pooling is ResNet-18 (with GroupNorm). Randomly initialised.
+
+    The readout is torchvision's global average pool ("mean") or a spatial softmax ("spatial_softmax"): the
+    expected (x, y) of every channel over the last feature map, with a learned temperature. Averaging over
+    space throws away where things are, and a wrist-camera insertion policy must servo the tool onto a
+    target a few pixels across; keypoints keep the position, at sub-cell resolution, which is why
+    robomimic and Diffusion Policy read their ResNets out this way.
 
     Attributes:
       stage_sizes: BasicBlocks per stage.
       width: channels of the stem and the first stage.
       features: size of the output feature vector.
+      pool: "mean" or "spatial_softmax".
     """
 
     stage_sizes: Sequence[int] = (2, 2, 2, 2)
     width: int = 64
     features: int = 256
+    pool: str = "mean"
 
     @nn.compact
     def __call__(self, rgb: jnp.ndarray) -> jnp.ndarray:
@@ -79,6 +106,12 @@ class ResNetEncoder(nn.Module):
             for block in range(blocks):
                 strides = 2 if stage > 0 and block == 0 else 1
                 x = BasicBlock(self.width * 2**stage, strides, name=f"stage{stage}_block{block}")(x)
-        x = jnp.mean(x, axis=(1, 2))
+        if self.pool == "mean":
+            x = jnp.mean(x, axis=(1, 2))
+        elif self.pool == "spatial_softmax":
+            log_temperature = self.param("log_temperature", nn.initializers.zeros, ())
+            x = spatial_softmax(x, jnp.exp(log_temperature))
+        else:
+            raise ValueError(f"ResNetEncoder: unknown pool {self.pool!r}; known: {', '.join(POOLS)}")
         x = nn.Dense(self.features, name="projection")(x)
         return x.reshape(leading + (self.features,))
