@@ -20,6 +20,8 @@ PRESET ?= cpu
 EVAL_EPISODES ?= 50
 SETTINGS_EVAL ?= in_domain scene
 RL_METHODS ?= rl rlpd
+BC_SET ?=
+BC_OVERRIDES := $(if $(strip $(BC_SET)),--set $(BC_SET))
 EVALS := $(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/vital_bc_$(s).json $(RUN)/eval/vital_$(s).json) \
          $(if $(filter rlpd,$(RL_METHODS)),$(RUN)/eval/rlpd_in_domain.json)
 
@@ -34,7 +36,8 @@ $(RUN)/demos/metadata.json: $(RUN)/demos_30hz/metadata.json
 	$(PY) experiments/subsample.py --data $(RUN)/demos_30hz --hz 6 --out $(RUN)/demos
 
 $(RUN)/bc/done: $(RUN)/demos/metadata.json
-	$(PY) experiments/train_bc.py --task $(TASK) --method vital_bc --preset $(PRESET) --data $(RUN)/demos --out $(RUN)/bc
+	$(PY) experiments/train_bc.py --task $(TASK) --method vital_bc --preset $(PRESET) --data $(RUN)/demos --out $(RUN)/bc \
+	    $(BC_OVERRIDES)
 	touch $@
 
 $(RUN)/rl/done: $(RUN)/bc/done
@@ -60,7 +63,8 @@ $(RUN)/eval/rlpd_%.json: $(RUN)/rlpd/done
 BASELINES := baku visk
 define baseline_rules
 $(RUN)/$(1)/done: $(RUN)/demos/metadata.json
-	$(PY) experiments/train_bc.py --task $(TASK) --method $(1) --preset $(PRESET) --data $(RUN)/demos --out $(RUN)/$(1)
+	$(PY) experiments/train_bc.py --task $(TASK) --method $(1) --preset $(PRESET) --data $(RUN)/demos --out $(RUN)/$(1) \
+	    $(BC_OVERRIDES)
 	touch $$@
 
 $(RUN)/eval/$(1)_%.json: $(RUN)/$(1)/done

@@ -1,0 +1,65 @@
+"""How well a BC run predicts the demonstrator's next action, on its training data and on held-out data.
+
+  python experiments/heldout_bc.py --checkpoint runs/usb/bc --data runs/usb/demos DIR_HELD_OUT [--json FILE]
+
+For each dataset: the RMS error of the first action of every predicted chunk against the demonstrated one,
+per action dimension in the data's units, and R^2 = 1 - error^2 / variance of the labels. A policy that
+memorised its demonstrations has R^2 near 1 on them and much lower on new demonstrations from new starts
+(make one with `collect.py --seed 1000` and `subsample.py`). No augmentation, no ensembling.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from common import setup_logging
+
+import jax
+import numpy as np
+
+from vital_jax.agents import bc
+from vital_jax.data import load_dataset, write_json
+
+BATCH = 128
+
+
+def score(config: bc.BCConfig, predict, path: Path) -> dict:
+    """{data, steps, names, rms_error, label_std, r2} for one dataset."""
+    c = config.model
+    dataset = load_dataset(path, chunk=c.chunk, history=c.history, image_size=c.image_size)
+    arrays = dataset.arrays
+    history = np.asarray(arrays.history_index)
+    wrist, tactile = np.asarray(arrays.wrist_rgb), np.asarray(arrays.tactile)
+    predicted = np.concatenate([np.asarray(predict(wrist[history[i:i + BATCH]], tactile[history[i:i + BATCH]]))
+                                for i in range(0, len(history), BATCH)])[:, 0]
+    labels = np.asarray(arrays.action_chunks)[:, 0]
+    rms = np.sqrt(np.mean(np.square(predicted - labels), axis=0))
+    std = labels.std(axis=0)
+    return {"data": str(path), "steps": len(labels), "names": dataset.metadata["action_names"],
+            "rms_error": rms.tolist(), "label_std": std.tolist(),
+            "r2": (1 - np.square(rms) / np.maximum(np.square(std), 1e-12)).tolist()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, required=True, help="a train_bc.py run directory")
+    parser.add_argument("--data", type=Path, nargs="+", required=True, help="6 Hz dataset directories")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    log = setup_logging()
+    config, params, normaliser, _ = bc.load(args.checkpoint)
+    predict = jax.jit(lambda wrist, tactile: bc.predict_chunks(config, params, normaliser, wrist, tactile))
+    records = []
+    for path in args.data:
+        record = score(config, predict, path)
+        records.append(record)
+        log.info("%s (%d steps): " + ", ".join(f"{n} R^2 {r:.3f} (rms {e:.2e})" for n, r, e in
+                                                 zip(record["names"], record["r2"], record["rms_error"])),
+                 path, record["steps"])
+    if args.json:
+        write_json(args.json, {"checkpoint": str(args.checkpoint), "method": config.method, "results": records})
+
+
+if __name__ == "__main__":
+    main()
