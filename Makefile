@@ -74,12 +74,11 @@ $(foreach method,$(BASELINES),$(eval $(call baseline_rules,$(method))))
 BASELINE_EVALS := $(foreach m,$(BASELINES),$(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/$(m)_$(s).json))
 
 baselines: install
-	@mkdir -p $(RUN) && test -f $(RUN)/started_at || date +%s > $(RUN)/started_at
 	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(RUN)/eval/vital_bc_in_domain.json $(RUN)/eval/vital_bc_scene.json
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
 
 $(RUN)/report.md: $(EVALS)
-	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
+	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed
 	@echo "report: $(RUN)/report.md  summary: $(RUN)/summary.json"
 
 test: install

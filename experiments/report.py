@@ -1,10 +1,10 @@
 """Writes a task's report from its run directory: report.md (success table, learning curves, a video)
 and summary.json (the same numbers for machines).
 
-  python experiments/report.py --run runs/usb [--preset cpu]
+  python experiments/report.py --run runs/usb [--preset cpu] [--timed]
 
 Reads RUN/eval/<method>_<setting>.json (from eval.py), RUN/bc/metrics.jsonl, RUN/rl/metrics.jsonl (and
-RUN/rlpd/metrics.jsonl when present) and RUN/started_at (written when `make train` began).
+RUN/rlpd/metrics.jsonl when present) and, with --timed, RUN/started_at (written when `make train` began).
 """
 
 from __future__ import annotations
@@ -74,17 +74,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True)
     parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--timed", action="store_true",
+                        help="the pipeline ends now: its wall time is now minus RUN/started_at (else the time "
+                             "already in RUN/summary.json is kept, e.g. when baselines are added later)")
     args = parser.parse_args()
     log = setup_logging()
     results = [json.loads(p.read_text()) for p in sorted((args.run / "eval").glob("*.json"))]
     if not results:
         raise SystemExit(f"{args.run / 'eval'}: no evaluation results (run eval.py first)")
     task = results[0]["task"]
-    started = args.run / "started_at"
-    wall = time.time() - float(started.read_text()) if started.exists() else None
+    started, summary = args.run / "started_at", args.run / "summary.json"
+    if args.timed and started.exists():
+        wall = time.time() - float(started.read_text())
+    else:
+        wall = json.loads(summary.read_text()).get("wall_time_s") if summary.exists() else None
     records = [{k: r[k] for k in ("method", "setting", "episodes", "successes", "success_rate")} for r in results]
     records.sort(key=lambda r: (METHOD_ORDER.index(r["method"]) if r["method"] in METHOD_ORDER else 9, r["setting"]))
-    write_json(args.run / "summary.json", {"task": task, "preset": args.preset, "wall_time_s": wall,
+    write_json(summary, {"task": task, "preset": args.preset, "wall_time_s": wall,
                                            "results": records})
     curves = learning_curves(args.run, args.run / "learning_curves.png")
     settings = sorted({r["setting"] for r in records}, key=["in_domain", "scene", "spatial", "spatial_scene",
