@@ -74,7 +74,7 @@ $(foreach method,$(BASELINES),$(eval $(call baseline_rules,$(method))))
 BASELINE_EVALS := $(foreach m,$(BASELINES),$(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/$(m)_$(s).json))
 
 baselines: install
-	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(RUN)/eval/vital_bc_in_domain.json $(RUN)/eval/vital_bc_scene.json
+	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/vital_bc_$(s).json)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
 
 $(RUN)/report.md: $(EVALS)
