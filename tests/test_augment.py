@@ -77,6 +77,22 @@ def test_semantic_replaces_the_background_differently_per_key_and_image(batch, s
     assert out0.dtype == np.float32 and out0.min() >= 0.0 and out0.max() <= 1.0
 
 
+def test_semantic_prob_replaces_a_fraction_and_leaves_the_rest_untouched(batch):
+    images, masks = batch
+    config = dataclasses.replace(EXACT, semantic_prob=0.5)
+    many = 16  # the fixture batch, repeated: each copy draws its own coin
+    original = np.tile(np.asarray(as_float(images)), (many, 1, 1, 1))
+    out = np.asarray(jax.jit(functools.partial(semantic_background, config=config))(
+        jax.random.key(3), jnp.asarray(original), jnp.asarray(np.tile(masks, (many, 1, 1)))))
+    untouched = np.all(out == original, axis=(1, 2, 3))
+    replaced = np.tile(~masks, (many, 1, 1))
+    changed = np.array([np.mean(np.abs(o - x).max(-1)[b] > 1e-3) > 0.95 for o, x, b in zip(out, original, replaced)])
+    assert np.all(untouched | changed)  # each image is either left alone or given a whole new background
+    assert 0.3 < untouched.mean() < 0.7, untouched.mean()
+    with pytest.raises(ValueError, match="semantic_prob"):
+        AugmentConfig(semantic_prob=1.5)
+
+
 def test_mask_jitter_stays_within_one_pixel_of_the_mask(batch, semantic_jittered):
     images, masks = batch
     assert scaled_pixels(CONFIG.mask_jitter, HEIGHT) == 1

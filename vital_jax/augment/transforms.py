@@ -28,6 +28,7 @@ class AugmentConfig:
     unless 0); colour strengths are the half-widths of uniform ranges around no change."""
 
     semantic: bool = True  # replace the background outside the relevance mask
+    semantic_prob: float = 1.0  # the fraction of images (drawn per image) whose background is replaced
     crop_pad: int = 4  # random shift: replicate-pad this many pixels (at 128 px) and take a random window
     colour_jitter: bool = True
     brightness: float = 0.3  # scale colours by U[1 - b, 1 + b]
@@ -52,6 +53,8 @@ class AugmentConfig:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if self.background_size < 1:
             raise ValueError(f"background_size: must be >= 1, got {self.background_size}")
+        if not 0.0 <= self.semantic_prob <= 1.0:
+            raise ValueError(f"semantic_prob: must be in [0, 1], got {self.semantic_prob}")
         if not 0.0 <= self.blur_prob <= 1.0:
             raise ValueError(f"blur_prob: must be in [0, 1], got {self.blur_prob}")
 
@@ -177,6 +180,8 @@ def _semantic_draws(config: AugmentConfig) -> dict[str, tuple[int, ...]]:
     draws = {"family": (), "light_angle": (), "light_amount": (), "blur": (), "blur_sigma": (), "mask": ()}
     for name, family, _ in _enabled_families(config):
         draws.update(_prefixed(name, family.draws))
+    if config.semantic_prob < 1.0:  # only then: the draws of the default configuration stay as they were
+        draws["apply"] = ()
     return draws
 
 
@@ -192,7 +197,10 @@ def _replace_background(r: dict[str, jax.Array], images: jax.Array, relevance: j
     if pixels > 0:
         radius = jnp.floor(r["mask"] * (2 * pixels + 1)).astype(jnp.int32) - pixels  # uniform in [-p, p]
         keep = jitter_mask(relevance, radius, pixels)
-    return jnp.where(keep[..., None], images, jnp.clip(backgrounds, 0.0, 1.0))
+    replaced = jnp.where(keep[..., None], images, jnp.clip(backgrounds, 0.0, 1.0))
+    if config.semantic_prob < 1.0:
+        replaced = jnp.where((r["apply"] < config.semantic_prob)[:, None, None, None], replaced, images)
+    return replaced
 
 
 def semantic_background(key: jax.Array, images_float: jax.Array, relevance: jax.Array,
