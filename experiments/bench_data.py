@@ -22,6 +22,7 @@ import numpy as np
 
 from vital_jax.augment import AugmentConfig, augment
 from vital_jax.data import DatasetWriter, load_dataset, sample_batch, write_json
+from vital_jax.spaces import TACTILE_DIM, TACTILE_UNITS
 
 
 def synthetic_dataset(directory: Path, size: int, episodes: int = 32, steps: int = 60) -> Path:
@@ -32,7 +33,7 @@ def synthetic_dataset(directory: Path, size: int, episodes: int = 32, steps: int
         "image_size": size, "wrist_intrinsics": {"fx": size, "fy": size, "cx": size / 2, "cy": size / 2},
         "action_names": ["dx", "dy", "dz", "dyaw"], "action_units": ["m", "m", "m", "rad"],
         "action_relative": [True] * 4, "action_low": [-0.01] * 4, "action_high": [0.01] * 4,
-        "tactile_dim": 15, "tactile_units": "uT", "mask": {"kind": "binary"}})
+        "tactile_dim": TACTILE_DIM, "tactile_units": TACTILE_UNITS, "mask": {"kind": "binary"}})
     ramp = np.linspace(0, 255, size, dtype=np.float32)
     for _ in range(episodes):
         colour = rng.uniform(0.3, 1.0, 3)
@@ -40,8 +41,8 @@ def synthetic_dataset(directory: Path, size: int, episodes: int = 32, steps: int
         mask = np.zeros((steps, size, size), np.uint8)
         mask[:, size // 3: 2 * size // 3, size // 4: 3 * size // 4] = 1
         writer.add({"wrist_rgb": frames.astype(np.uint8), "wrist_mask": mask,
-                    "tactile": rng.normal(size=(steps, 15)).astype(np.float32),
-                    "tactile_baseline": np.zeros(15, np.float32),
+                    "tactile": rng.normal(size=(steps, TACTILE_DIM)).astype(np.float32),
+                    "tactile_baseline": np.zeros(TACTILE_DIM, np.float32),
                     "actions": rng.uniform(-0.01, 0.01, (steps, 4)).astype(np.float32),
                     "timestamps": np.arange(steps) / 6.0, "success": True})
     writer.close()

@@ -51,7 +51,7 @@ def initialised_export(preset: str, directory: Path) -> Path:
     step = 0.01  # m or rad per step
     actions = {"names": ["dx", "dy", "dz", "dyaw"], "units": ["m", "m", "m", "rad"], "relative": [True] * 4,
                "low": [-step] * ACTION_DIM, "high": [step] * ACTION_DIM, "per_step_at_hz": 6.0, "frame": "EE"}
-    export_policy(directory, config, state.params, stats, actions, "bench", source={"bench": preset})
+    export_policy(directory, config, state.params, state.normaliser, actions, "bench", source={"bench": preset})
     return directory
 
 

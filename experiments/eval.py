@@ -15,37 +15,16 @@ the localiser and the localisation and reach errors in mm. Use it with --setting
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from common import setup_logging
 
-from vital_jax.agents import bc, residual
-from vital_jax.agents.checkpoints import read_run_json
 from vital_jax.data import write_json
-from vital_jax.envs import SETTINGS, env_preset
-from vital_jax.policy.evaluate import eval_env, evaluate
-from vital_jax.policy.residual import make_frozen, residual_actor
-from vital_jax.policy.visuotactile import bc_actor
+from vital_jax.envs import SETTINGS
+from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
+from vital_jax.policy.load import load_policy
 from vital_jax.policy.video import write_episode_gif
 from vital_jax.reach.execute import evaluate_reach
-
-
-def load_policy(run_dir: Path, ensemble: bool = True) -> dict:
-    """The one-world actor of a BC or an RL run: {task, method, preset, image_size, act, init, params}."""
-    run = read_run_json(run_dir, "config.json")
-    if "rl" in run:
-        loaded = residual.load(run_dir)
-        bc_config, rl_config = loaded["bc_config"], loaded["rl_config"]
-        frozen = make_frozen(rl_config, loaded["bc_params"], loaded["normaliser"], loaded["stats"])
-        act, init = residual_actor(bc_config, rl_config)
-        return {"task": run["task"], "method": rl_config.method, "preset": rl_config.preset,
-                "image_size": bc_config.model.image_size, "act": act, "init": init,
-                "params": (loaded["actor"], frozen)}
-    config, params, normaliser, run = bc.load(run_dir)
-    act, init = bc_actor(config, ensemble=ensemble)
-    return {"task": run["task"], "method": config.method, "preset": config.preset,
-            "image_size": config.model.image_size, "act": act, "init": init, "params": (params, normaliser)}
 
 
 def main() -> None:
@@ -78,27 +57,27 @@ def main() -> None:
         options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
                    "learned": {"learned_dir": args.localiser},
                    "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url}}[args.reach]
-        config = dataclasses.replace(env_preset("cpu"), image_size=policy["image_size"], control_hz=6.0)
-        result = evaluate_reach(policy["task"], policy["act"], policy["init"], policy["params"], setting=args.setting,
+        result = evaluate_reach(policy.task, policy.act, policy.init, policy.params, setting=args.setting,
                                 localiser=args.reach, episodes=args.episodes,
-                                num_worlds=min(args.worlds, args.episodes), seed=args.seed, config=config,
+                                num_worlds=min(args.worlds, args.episodes), seed=args.seed,
+                                config=policy_env_config(policy),
                                 **{k: v for k, v in options.items() if v is not None})
         result.pop("groups")
-        summary = {**result, "method": policy["method"], "preset": policy["preset"],
+        summary = {**result, "method": policy.method, "preset": policy.preset,
                    "checkpoint": str(args.checkpoint)}
-        log.info("%s %s %s, %s localiser: %d/%d successes, localisation error median %.1f mm", policy["task"],
-                 policy["method"], args.setting, args.reach, result["successes"], result["episodes"],
+        log.info("%s %s %s, %s localiser: %d/%d successes, localisation error median %.1f mm", policy.task,
+                 policy.method, args.setting, args.reach, result["successes"], result["episodes"],
                  result["localisation_error_mm"]["median"])
         if args.json:
             write_json(args.json, summary)
         return
-    env = eval_env(policy["task"], args.setting, policy["image_size"], min(args.worlds, args.episodes))
-    result = evaluate(env, policy["act"], policy["init"], args.episodes, args.seed, params=policy["params"])
-    summary = {"task": policy["task"], "method": policy["method"], "preset": policy["preset"], "setting": args.setting,
+    env = eval_env(policy.task, args.setting, policy_env_config(policy), min(args.worlds, args.episodes))
+    result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params)
+    summary = {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": args.setting,
                "episodes": result["episodes"], "successes": result["successes"],
                "success_rate": result["success_rate"], "ensemble": not args.no_ensemble,
                "lengths": result["lengths"], "checkpoint": str(args.checkpoint)}
-    log.info("%s %s %s: %d/%d successes", policy["task"], policy["method"], args.setting, result["successes"],
+    log.info("%s %s %s: %d/%d successes", policy.task, policy.method, args.setting, result["successes"],
              result["episodes"])
     if args.json:
         write_json(args.json, summary)

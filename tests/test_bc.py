@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import jax
@@ -15,9 +14,8 @@ from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc
 from vital_jax.data import DatasetWriter, load_dataset, sample_batch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-from train_bc import train  # noqa: E402
+from vital_jax.runs import RunMismatch
+from vital_jax.train import train_bc
 
 
 def tiny(method: str) -> bc.BCConfig:
@@ -78,10 +76,10 @@ def _losses(run_dir: Path) -> list[tuple[int, float]]:
 
 def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
     config = tiny("visk")
-    train(config, "pick", data_dir, tmp_path / "whole", eval_settings=())
-    train(config, "pick", data_dir, tmp_path / "killed", eval_settings=(), stop_after=4)  # last checkpoint: 3
+    train_bc(config, "pick", data_dir, tmp_path / "whole", eval_settings=())
+    train_bc(config, "pick", data_dir, tmp_path / "killed", eval_settings=(), stop_after=4)  # last checkpoint: 3
     assert [s for s, _ in _losses(tmp_path / "killed")] == [1, 2, 3, 4]
-    train(config, "pick", data_dir, tmp_path / "killed", eval_settings=())
+    train_bc(config, "pick", data_dir, tmp_path / "killed", eval_settings=())
     whole, resumed = _losses(tmp_path / "whole"), _losses(tmp_path / "killed")
     assert [s for s, _ in resumed] == list(range(1, 7))
     assert resumed == whole
@@ -89,5 +87,5 @@ def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
     assert loaded == config and run["task"] == "pick"
     final = bc.load(tmp_path / "whole")[1]
     assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, final)))
-    with pytest.raises(SystemExit, match="different config"):
-        train(dataclasses.replace(config, learning_rate=1e-3), "pick", data_dir, tmp_path / "whole", ())
+    with pytest.raises(RunMismatch, match="different bc"):
+        train_bc(dataclasses.replace(config, learning_rate=1e-3), "pick", data_dir, tmp_path / "whole", ())

@@ -35,12 +35,13 @@ from vital_jax.deploy.format import FORMAT_VERSION, flatten_params
 from vital_jax.deploy.hardware import AdapterTimeout, AnySkin, OpenCVCamera, XArm
 from vital_jax.deploy.loop import LoopConfig, read_log, run_episode
 from vital_jax.envs import tactile as sim_tactile
+from vital_jax.data import Normaliser
 from vital_jax.policy.residual import make_frozen, residual_actor
 from vital_jax.policy.visuotactile import bc_actor
+from vital_jax.train import train_bc
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import run_robot  # noqa: E402
-from train_bc import train  # noqa: E402
 
 SIZE = 16  # the tiny policy's training resolution; the dataset's frames are 8 px and resized by the loader
 STEPS = 8
@@ -62,7 +63,7 @@ def run(tmp_path_factory):
                                 layers=1, heads=2, transformer_width=16, chunk=4)
     config = dataclasses.replace(config, model=model, batch_size=4, iterations=2, log_every=1, checkpoint_every=2,
                                  eval_every=0)
-    train(config, "pick", root / "data", root / "run", eval_settings=())
+    train_bc(config, "pick", root / "data", root / "run", eval_settings=())
     export_run(root / "run", root / "export")
     return SimpleNamespace(root=root, data=root / "data", dir=root / "run", export=root / "export")
 
@@ -132,7 +133,9 @@ def test_export_describes_itself(run, episode):
     assert spec["action"]["names"] == record["dataset"]["action_names"]
     assert (spec["action"]["low"], spec["action"]["high"]) == (record["dataset"]["action_low"],
                                                               record["dataset"]["action_high"])
-    assert spec["normalisation"] == json.loads((run.dir / "stats.json").read_text())
+    stats = json.loads((run.dir / "stats.json").read_text())
+    assert spec["normalisation"] == Normaliser.from_stats(stats).to_stats()  # the checkpoint's: the dataset's
+    np.testing.assert_allclose(spec["normalisation"]["actions"]["mean"], stats["actions"]["mean"], rtol=1e-6)
     assert "residual" not in spec and spec["source"]["checkpoint_step"] == 2
     with np.load(run.export / "base_params.npz", allow_pickle=False) as data:
         arrays = {k: data[k] for k in data.files}
@@ -146,17 +149,17 @@ def test_residual_export_acts_like_the_simulator_actor(run, policy, episode, tmp
     """An RL export (BC base + residual actor) loads and acts as `residual_actor` does in evaluation."""
     rl_config = dataclasses.replace(residual.rl_preset("cpu", "vital"), actor_hidden=(8,), critic_hidden=(8, 8))
     config, _, normaliser, _ = bc.load(run.dir)
-    stats = policy.spec["normalisation"]
+    stats = json.loads((run.dir / "stats.json").read_text())
     actor = residual.init(jax.random.PRNGKey(5), rl_config, 2 * config.model.hidden, config.model.action_dim).actor
     actor = jax.tree.map(lambda x: x + 0.3, actor)  # a fresh residual is zero; this one moves the action
-    frozen = make_frozen(rl_config, episode.params, normaliser, stats)
-    export_policy(tmp_path, config, episode.params, stats, policy.spec["action"], "pick",
+    frozen = make_frozen(config, rl_config, episode.params, normaliser)
+    export_policy(tmp_path, config, episode.params, normaliser, policy.spec["action"], "pick",
                   ResidualPart(config_io.to_dict(rl_config), actor, np.asarray(frozen.offset_scale)))
     spec = json.loads((tmp_path / "policy.json").read_text())
     assert spec["parameters"] == {"base": "base_params.npz", "residual": "residual_params.npz"}
     np.testing.assert_allclose(spec["residual"]["offset_scale"], 0.2 * np.asarray(stats["actions"]["max_abs"]),
                                rtol=1e-6)
-    act, init_policy = residual_actor(config, rl_config)
+    act, init_policy = residual_actor(config)
     act, state, expected = jax.jit(act), init_policy(None), []
     for frame, delta in zip(episode.frames, episode.deltas):
         action, state = act((actor, frozen), {"wrist_rgb": frame, "tactile": delta}, state)

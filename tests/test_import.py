@@ -15,8 +15,9 @@ from scipy.spatial.transform import Rotation
 
 from vital_jax.data import DatasetError, iter_episodes, load_dataset, read_metadata
 from vital_jax.data.masks import chroma_key_mask, masks_from_npz, masks_from_png_folder
-from vital_jax.data.vital_pickle import BASELINE_READINGS, ImportOptions, import_vital_pickle
+from vital_jax.data.vital_pickle import ImportOptions, import_vital_pickle
 from vital_jax.envs import tactile
+from vital_jax.spaces import BASELINE_READINGS
 
 ROOT = Path(__file__).resolve().parents[1]
 HEIGHT, WIDTH, SIZE = 20, 24, 16  # recorded frames are not square: centre-cropped to 20 x 20, then 16 px

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from vital_jax.envs import tactile
+from vital_jax.spaces import TACTILE_DIM
 
 HAND_XML = Path(__file__).parents[1] / "assets" / "hand.xml"
 SKIN_JOINTS = ("skin_normal", "skin_shear_x", "skin_shear_z", "skin_tilt_x", "skin_tilt_z")
@@ -22,7 +23,7 @@ pose_fn = jax.jit(tactile.skin_pose)
 read_fn = jax.jit(tactile.read)
 drift_fn = jax.jit(tactile.drift_step)
 REST_QPOS = np.zeros(5, np.float32)
-NO_DRIFT = np.zeros(tactile.NUM_READINGS, np.float32)
+NO_DRIFT = np.zeros(TACTILE_DIM, np.float32)
 
 
 def _keys(seed: int, *shape: int) -> np.ndarray:
@@ -87,7 +88,7 @@ def test_rest_readings_are_zero_mean_noise():
     keys = _keys(0, n_episodes, n_base + 1)
     read_all = jax.jit(jax.vmap(jax.vmap(lambda k: tactile.read(k, REST_QPOS, NO_DRIFT, config))))
     readings = np.asarray(read_all(keys), np.float64)  # (episodes, n_base + 1, 15)
-    assert readings.shape == (n_episodes, n_base + 1, tactile.NUM_READINGS)
+    assert readings.shape == (n_episodes, n_base + 1, TACTILE_DIM)
 
     base = np.asarray(jax.jit(jax.vmap(tactile.baseline))(readings[:, :n_base].astype(np.float32)))
     np.testing.assert_allclose(base, np.median(readings[:, :n_base], axis=1), rtol=0, atol=1e-4)
@@ -110,7 +111,7 @@ def test_drift_is_a_random_walk_in_microtesla_per_sqrt_second():
     config = tactile.TactileConfig()
     dt, n = 0.25, 4000
     keys = _keys(2, n)
-    drift0 = np.full(tactile.NUM_READINGS, 3.0, np.float32)
+    drift0 = np.full(TACTILE_DIM, 3.0, np.float32)
     steps = np.asarray(jax.vmap(drift_fn, in_axes=(0, None, None, None))(keys, drift0, dt, config))
     steps = steps - 3.0
     expected = config.drift_std * np.sqrt(dt)
@@ -121,7 +122,7 @@ def test_drift_is_a_random_walk_in_microtesla_per_sqrt_second():
     q = np.array([5e-4, 0, 0, 0, 0], np.float32)
     np.testing.assert_allclose(
         read_fn(key, q, drift0, config) - read_fn(key, q, NO_DRIFT, config),
-        np.full(tactile.NUM_READINGS, 3.0),
+        np.full(TACTILE_DIM, 3.0),
         atol=1e-3,
     )
 
@@ -149,7 +150,7 @@ def test_centre_and_edge_presses_differ():
     centre, edge = _signal(q_centre), _signal(q_edge)
     sigma = tactile.TactileConfig().noise_std
     # Noise of the difference of two baseline-subtracted readings is ~sqrt(2 * 1.3) sigma per axis.
-    diff_noise = np.sqrt(2 * 1.3 * tactile.NUM_READINGS) * sigma
+    diff_noise = np.sqrt(2 * 1.3 * TACTILE_DIM) * sigma
     assert np.linalg.norm(edge - centre) > 2 * diff_noise
     # The press is localised: the chip under the pressed side reads more than the one opposite.
     by = 1
@@ -205,12 +206,12 @@ def test_skin_pose_matches_mujoco_kinematics():
 def test_jit_and_vmap_match_loops():
     rng = np.random.default_rng(5)
     qs = _random_skin_qpos(rng, 6).astype(np.float32)
-    drifts = rng.normal(size=(6, tactile.NUM_READINGS)).astype(np.float32)
+    drifts = rng.normal(size=(6, TACTILE_DIM)).astype(np.float32)
     keys = _keys(6, 6)
     config = tactile.TactileConfig(noise_std=1.5, drift_std=0.2)
 
     field = np.asarray(jax.jit(jax.vmap(tactile.magnetic_field))(qs))
-    assert field.shape == (6, tactile.NUM_READINGS) and field.dtype == np.float32
+    assert field.shape == (6, TACTILE_DIM) and field.dtype == np.float32
     pos, rot = map(np.asarray, jax.jit(jax.vmap(tactile.skin_pose))(qs))
     readings = np.asarray(
         jax.jit(jax.vmap(tactile.read, in_axes=(0, 0, 0, None)))(keys, qs, drifts, config)

@@ -20,11 +20,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from vital_jax.agents.checkpoints import Checkpointer, read_run_json
 from vital_jax.augment import AugmentConfig, augment
 from vital_jax.config import from_dict
 from vital_jax.data import DatasetArrays, Normaliser, sample_batch
 from vital_jax.models import BCModelConfig, BCPolicy, bc_model_preset
+from vital_jax.runs import Checkpointer, read_run_json
 
 METHODS = ("baku", "visk", "vital_bc")
 
@@ -174,7 +174,8 @@ def load(run_dir) -> tuple[BCConfig, dict, Normaliser, dict]:
     """Loads a BC run for inference or the residual phase: (config, params, normaliser, run metadata).
 
     Reads RUN/config.json (the resolved BCConfig and the dataset's metadata) and RUN/stats.json, builds the
-    abstract state from them and restores the latest checkpoint against it."""
+    abstract state from them and restores the latest checkpoint against it; the normaliser returned is the
+    checkpoint's (the one the network was trained with)."""
     run = read_run_json(run_dir, "config.json")
     config = from_dict(BCConfig, run["bc"])
     normaliser = Normaliser.from_stats(read_run_json(run_dir, "stats.json"))

@@ -19,17 +19,14 @@ one `lax.scan` and the actor is updated once after them.
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
-from vital_jax import config as config_io
-from vital_jax.agents import bc
-from vital_jax.agents.checkpoints import Checkpointer, read_run_json
 from vital_jax.models.rl import CriticEnsemble, SquashedActor
+from vital_jax.runs import Checkpointer
 
 METHODS = ("vital", "rlpd")
 
@@ -238,17 +235,11 @@ def update(config: RLConfig, state: RLState, sample_fn, transitions: jax.Array) 
     return state.replace(updates=state.updates + config.utd), {**metrics, **actor_metrics}
 
 
-def load(run_dir) -> dict:
-    """An RL run for evaluation or export: {bc_config, rl_config, actor (params), bc_params, normaliser,
-    stats, run (RUN/config.json), bc_run}. Only the actor is restored (the learner and replay stay on disk)."""
-    run = read_run_json(run_dir, "config.json")
-    rl_config = config_io.from_dict(RLConfig, run["rl"])
-    bc_config, bc_params, normaliser, bc_run = bc.load(run["bc_run"])
-    feature_dim = bc_config.model.feature_dim
-    template = jax.eval_shape(lambda: init(jax.random.PRNGKey(0), rl_config, feature_dim,
-                                           bc_config.model.action_dim).actor)
+def load_actor(run_dir, config: RLConfig, feature_dim: int, action_dim: int):
+    """The actor's parameters from the latest checkpoint of the RL run at `run_dir` (the learner and the
+    replay stay on disk), restored against the shapes `config` gives for `feature_dim` and `action_dim`."""
+    template = jax.eval_shape(lambda: init(jax.random.PRNGKey(0), config, feature_dim, action_dim).actor)
     checkpointer = Checkpointer(run_dir)
     actor = checkpointer.restore({"actor": template})["actor"]
     checkpointer.close()
-    return {"bc_config": bc_config, "rl_config": rl_config, "actor": actor, "bc_params": bc_params,
-            "normaliser": normaliser, "stats": read_run_json(run_dir, "stats.json"), "run": run, "bc_run": bc_run}
+    return actor

@@ -2,8 +2,9 @@
 
   DIR/metadata.json      what the data is (see `REQUIRED_METADATA`): task, setting, source, control_hz,
                          image_size, wrist_intrinsics, the action spec (names, units, which dimensions are
-                         relative deltas, per-step limits), the tactile spec, the mask spec, and the episode
-                         list [{file, length, success}]
+                         relative deltas, per-step limits), the tactile spec, the mask spec, the episode
+                         list [{file, length, success}], and for simulator data `env`: the EnvConfig it was
+                         recorded in (optional; a policy trained on the data is evaluated in it)
   DIR/stats.json         normalisation statistics over all steps (`vital_jax.data.stats`)
   DIR/episode_00000.npz  one episode, written with np.savez_compressed and read with allow_pickle=False:
       wrist_rgb          uint8   (T, H, W, 3)  wrist camera
@@ -34,11 +35,9 @@ import numpy as np
 
 from vital_jax.data.errors import DatasetError
 from vital_jax.data.stats import RunningStats
+from vital_jax.spaces import RELATIVE_ACTIONS
 
 FORMAT_VERSION = 2
-RELATIVE_ACTIONS = ("dx", "dy", "dz", "dyaw")  # the first four action dims, always relative, EE frame
-ACTION_NAMES = (*RELATIVE_ACTIONS, "gripper")
-ACTION_UNITS = ("m", "m", "m", "rad", "0 open .. 1 closed")
 REQUIRED_METADATA = ("format_version", "task", "setting", "source", "control_hz", "image_size",
                      "wrist_intrinsics", "action_names", "action_units", "action_relative", "action_low",
                      "action_high", "tactile_dim", "tactile_units", "mask", "episodes")
@@ -68,7 +67,7 @@ def validate_metadata(metadata: dict, where: str) -> None:
         raise DatasetError(f"{where}: format_version {metadata['format_version']}, this code reads "
                            f"{FORMAT_VERSION}")
     names = list(metadata["action_names"])
-    if names[:4] != list(RELATIVE_ACTIONS):
+    if names[:len(RELATIVE_ACTIONS)] != list(RELATIVE_ACTIONS):
         raise DatasetError(f"{where}: action_names must start with {list(RELATIVE_ACTIONS)}, got {names}")
     for key in ("action_units", "action_relative", "action_low", "action_high"):
         if len(metadata[key]) != len(names):

@@ -23,6 +23,7 @@ from flax import struct
 from vital_jax.data.errors import DatasetError
 from vital_jax.data.format import iter_episodes, read_metadata, relevance_mask
 from vital_jax.data.stats import Normaliser, read_stats
+from vital_jax.images import resize
 
 
 @struct.dataclass
@@ -63,10 +64,6 @@ class Dataset:
         return Normaliser.from_stats(self.stats)
 
 
-def _resize(frames: np.ndarray, size: int, interpolation: int) -> np.ndarray:
-    return np.stack([cv2.resize(f, (size, size), interpolation=interpolation) for f in frames])
-
-
 def load_dataset(path: Path, chunk: int = 10, history: int = 1, image_size: int | None = None) -> Dataset:
     """Reads every episode of the dataset at `path` (validated) into a `Dataset` of numpy arrays.
 
@@ -90,8 +87,8 @@ def load_dataset(path: Path, chunk: int = 10, history: int = 1, image_size: int 
         chunks[..., relative] = np.where(valid[..., None], chunks[..., relative], 0.0)
         rgb, mask = episode["wrist_rgb"], relevance_mask(episode, metadata)
         if image_size is not None and image_size != rgb.shape[1]:
-            rgb = _resize(rgb, image_size, cv2.INTER_AREA)
-            mask = _resize(mask.astype(np.uint8), image_size, cv2.INTER_NEAREST) > 0
+            rgb = resize(rgb, image_size, cv2.INTER_AREA)
+            mask = resize(mask.astype(np.uint8), image_size, cv2.INTER_NEAREST) > 0
         parts["wrist_rgb"].append(rgb)
         parts["relevance"].append(mask)
         parts["tactile"].append(episode["tactile"])

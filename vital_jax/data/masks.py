@@ -10,7 +10,7 @@ held object, gripper) come from one of:
   * a green screen (`chroma_key_mask`): green pixels are background, everything else is relevant.
 
 Frames that are not square are centre-cropped to a square before resizing, exactly as the wrist images are
-(`square_resize`), so a mask stays aligned with its frame.
+(`vital_jax.images.square_resize`), so a mask stays aligned with its frame.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 from PIL import Image
 
 from vital_jax.data.errors import DatasetError
-from vital_jax.data.loader import _resize
+from vital_jax.images import square_resize
 
 _NUMBER = re.compile(r"\d+")
 
@@ -44,15 +44,6 @@ def sort_numbered(paths: Iterable[Path], where: str) -> list[Path]:
             raise DatasetError(f"{where}: {numbered[number].name!r} and {path.name!r} have the same number {number}")
         numbered[number] = path
     return [numbered[n] for n in sorted(numbered)]
-
-
-def square_resize(frames: np.ndarray, size: int, interpolation: int) -> np.ndarray:
-    """(T, H, W[, C]) frames centre-cropped to (T, S, S[, C]), S = min(H, W), then resized to `size` px."""
-    height, width = frames.shape[1:3]
-    side = min(height, width)
-    top, left = (height - side) // 2, (width - side) // 2
-    frames = frames[:, top: top + side, left: left + side]
-    return frames if side == size else _resize(frames, size, interpolation)
 
 
 def binary_masks(masks: np.ndarray, num_frames: int, size: int, where: str) -> np.ndarray:

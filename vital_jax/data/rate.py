@@ -18,16 +18,15 @@ import numpy as np
 
 from vital_jax.data.errors import DatasetError
 from vital_jax.data.format import DatasetWriter, iter_episodes, read_metadata
+from vital_jax.spaces import heading_to_world
 
 
 def compose_actions(actions: np.ndarray, relative: np.ndarray) -> np.ndarray:
     """Composes (K, A) consecutive actions into one (A,) action; `relative` bool (A,) marks delta dims."""
     actions = np.asarray(actions, np.float64)
     yaw_before = np.concatenate([[0.0], np.cumsum(actions[:-1, 3])])
-    cos, sin = np.cos(yaw_before), np.sin(yaw_before)
     composed = actions[-1].copy()
-    composed[0] = np.sum(cos * actions[:, 0] - sin * actions[:, 1])
-    composed[1] = np.sum(sin * actions[:, 0] + cos * actions[:, 1])
+    composed[:2] = [np.sum(v) for v in heading_to_world(actions[:, 0], actions[:, 1], yaw_before)]
     composed[2:4] = actions[:, 2:4].sum(0)
     extra = np.asarray(relative[4:], bool)
     composed[4:][extra] = actions[:, 4:][:, extra].sum(0)

@@ -4,24 +4,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from vital_jax.data.format import ACTION_NAMES, ACTION_UNITS
+from vital_jax import config as config_io
 from vital_jax.envs import VisuotactileEnv
 from vital_jax.envs.world import Semantic
+from vital_jax.spaces import TACTILE_DIM, TACTILE_UNITS, action_bounds, action_spec
 
 RELEVANT_CLASSES = (Semantic.TARGET, Semantic.HELD, Semantic.GRIPPER)
 
 
 def sim_metadata(env: VisuotactileEnv, setting: str, background: str | None = None) -> dict:
-    """Dataset metadata (all but the episode list) for demonstrations recorded in `env`."""
-    c, n = env.config, env.action_size
-    step = np.array([c.max_speed] * 3 + [c.max_yaw_speed]) / c.control_hz
+    """Dataset metadata (all but the episode list) for demonstrations recorded in `env`; `env` is the
+    EnvConfig they were recorded in (what a policy trained on them is evaluated in, at its own rate)."""
+    c = env.config
+    low, high = action_bounds(c.max_speed, c.max_yaw_speed, c.control_hz, env.action_size)
     return {"task": env.task.name, "setting": setting, "background": background,
-            "source": {"kind": "simulator", "impl": c.impl},
+            "source": {"kind": "simulator", "impl": c.impl}, "env": config_io.to_dict(c),
             "control_hz": c.control_hz, "image_size": c.image_size, "wrist_intrinsics": env.intrinsics(),
-            "action_names": list(ACTION_NAMES[:n]), "action_units": list(ACTION_UNITS[:n]),
-            "action_relative": [True] * 4 + [False] * (n - 4),
-            "action_low": (-step).tolist() + [0.0] * (n - 4), "action_high": step.tolist() + [1.0] * (n - 4),
-            "tactile_dim": 15, "tactile_units": "uT, baseline-subtracted, [Bx, By, Bz] x 5 chips",
+            **action_spec(env.action_size), "action_low": low.tolist(), "action_high": high.tolist(),
+            "tactile_dim": TACTILE_DIM, "tactile_units": TACTILE_UNITS,
             "mask": {"kind": "seg", "classes": [s.name.lower() for s in Semantic],
                      "relevant": [int(s) for s in RELEVANT_CLASSES]}}
 

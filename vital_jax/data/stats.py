@@ -41,20 +41,34 @@ class RunningStats:
 
 @struct.dataclass
 class Normaliser:
-    """Per-dimension affine normalisation of actions and tactile readings (a pytree, jit-friendly)."""
+    """Per-dimension affine normalisation of actions and tactile readings, and the actions' largest absolute
+    values (the RL phase's action scale): the one form of a dataset's statistics that training, the RL
+    phase, evaluation and export use (a pytree, jit-friendly; a BC checkpoint carries it)."""
 
     action_mean: jnp.ndarray
     action_std: jnp.ndarray
+    action_max_abs: jnp.ndarray
     tactile_mean: jnp.ndarray
     tactile_std: jnp.ndarray
 
     @classmethod
     def from_stats(cls, stats: dict) -> "Normaliser":
-        def std(values):
-            return np.maximum(np.asarray(values, np.float32), STD_FLOOR)
+        """From stats.json contents (`RunningStats.result` per group); std floored at STD_FLOOR."""
+        def values(group, key):
+            return np.asarray(stats[group][key], np.float32)
 
-        return cls(np.asarray(stats["actions"]["mean"], np.float32), std(stats["actions"]["std"]),
-                   np.asarray(stats["tactile"]["mean"], np.float32), std(stats["tactile"]["std"]))
+        return cls(values("actions", "mean"), np.maximum(values("actions", "std"), STD_FLOOR),
+                   values("actions", "max_abs"), values("tactile", "mean"),
+                   np.maximum(values("tactile", "std"), STD_FLOOR))
+
+    def to_stats(self) -> dict:
+        """The statistics as stats.json spells them (the fields this object holds), e.g. for an export."""
+        def listed(x):
+            return np.asarray(x, np.float64).tolist()
+
+        return {"actions": {"mean": listed(self.action_mean), "std": listed(self.action_std),
+                            "max_abs": listed(self.action_max_abs)},
+                "tactile": {"mean": listed(self.tactile_mean), "std": listed(self.tactile_std)}}
 
     def actions(self, actions):
         return (actions - self.action_mean) / self.action_std

@@ -44,7 +44,7 @@ What this module makes of it (the conventions of format.py and rate.py):
     the command of frame t+1 (as BAKU's `get_relative_action`); the last action is "stay still": zero deltas,
     the gripper command unchanged.
   * tactile: raw readings minus the per-episode baseline, the per-axis median of the first 5 readings (as
-    ViTaL's loader and `vital_jax.envs.tactile.baseline` do), stored as tactile_baseline.
+    ViTaL's loader and `vital_jax.spaces.tactile_baseline` do), stored as tactile_baseline.
   * images: BGR -> RGB (unless the pickle is RGB), centre-cropped to a square, resized with cv2.INTER_AREA.
   * masks: the binary kind (masks.py), from bitwise_masks, per-episode PNG folders or .npz files, or a green
     screen.
@@ -68,17 +68,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vital_jax.data.errors import DatasetError
-from vital_jax.data.format import ACTION_NAMES, ACTION_UNITS, RELATIVE_ACTIONS, DatasetWriter
-from vital_jax.data.masks import (binary_masks, chroma_key_mask, masks_from_npz, masks_from_png_folder,
-                                  sort_numbered, square_resize)
+from vital_jax.data.format import DatasetWriter
+from vital_jax.data.masks import binary_masks, chroma_key_mask, masks_from_npz, masks_from_png_folder, sort_numbered
 from vital_jax.data.rate import subsample_episode
+from vital_jax.images import square_resize
+from vital_jax.spaces import (ACTION_NAMES, BASELINE_READINGS, GRIPPER_RANGE, TACTILE_DIM, action_spec,
+                              tactile_baseline, world_to_heading)
 
 UNSAFE_PICKLE = ("unpickling can execute arbitrary code; pass --trust-pickle (trust_pickle=True) only for files "
                  "you trust, such as recordings you made yourself")
-BASELINE_READINGS = 5  # as on the robot and in the simulator (vital_jax.envs.tactile.TactileConfig)
-SKIN_READINGS = 15     # [Bx, By, Bz] x 5 magnetometer chips per AnySkin
 POSITION_SCALE = {"mm": 1e-3, "m": 1.0}  # pickle position units -> m
-RELATIVE = np.array([True] * len(RELATIVE_ACTIONS) + [False])
+RELATIVE = np.array(action_spec(len(ACTION_NAMES))["action_relative"])  # dx, dy, dz, dyaw, then the gripper
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,11 +197,9 @@ def relative_actions(positions: np.ndarray, yaw: np.ndarray, gripper: np.ndarray
     gripper[t + 1]; the last action stays still with the gripper unchanged.
     """
     step = np.diff(positions, axis=0)
-    cos, sin = np.cos(yaw[:-1]), np.sin(yaw[:-1])
     turn = np.diff(yaw)
-    actions = np.zeros((len(positions), 5))
-    actions[:-1, 0] = cos * step[:, 0] + sin * step[:, 1]
-    actions[:-1, 1] = -sin * step[:, 0] + cos * step[:, 1]
+    actions = np.zeros((len(positions), len(ACTION_NAMES)))
+    actions[:-1, 0], actions[:-1, 1] = world_to_heading(step[:, 0], step[:, 1], yaw[:-1])
     actions[:-1, 2] = step[:, 2]
     actions[:-1, 3] = np.arctan2(np.sin(turn), np.cos(turn))  # wrapped to (-pi, pi]
     actions[:-1, 4] = gripper[1:]
@@ -234,11 +232,11 @@ def _signals(episode: dict, camera: str, where: str, options: ImportOptions) -> 
                                "--masks chroma or a mask directory instead")
         _field(episode, "bitwise_masks", where, length)
     if options.sensor is not None:
-        skins = raw.shape[1] // SKIN_READINGS
-        if raw.shape[1] % SKIN_READINGS or not 0 <= options.sensor < skins:
-            raise DatasetError(f"{where}: key 'sensor_states' has {raw.shape[1]} columns, no {SKIN_READINGS}-column "
+        skins = raw.shape[1] // TACTILE_DIM
+        if raw.shape[1] % TACTILE_DIM or not 0 <= options.sensor < skins:
+            raise DatasetError(f"{where}: key 'sensor_states' has {raw.shape[1]} columns, no {TACTILE_DIM}-column "
                                f"skin {options.sensor}")
-        raw = raw[:, options.sensor * SKIN_READINGS: (options.sensor + 1) * SKIN_READINGS]
+        raw = raw[:, options.sensor * TACTILE_DIM: (options.sensor + 1) * TACTILE_DIM]
     closed = (gripper - options.gripper_open) / (options.gripper_closed - options.gripper_open)
     if np.any((closed < -1e-6) | (closed > 1 + 1e-6)):
         raise DatasetError(f"{where}: key 'gripper_states' spans [{gripper.min()}, {gripper.max()}], outside "
@@ -254,7 +252,7 @@ def _signals(episode: dict, camera: str, where: str, options: ImportOptions) -> 
     rotations = tool_rotations(cartesian, where)
     yaw = heading_yaw(rotations)
     positions = np.asarray(cartesian[:, :3], np.float64) * POSITION_SCALE[options.position_units]
-    baseline = np.median(raw[:BASELINE_READINGS], axis=0)
+    baseline = tactile_baseline(raw[:BASELINE_READINGS])
     signals = {"actions": relative_actions(positions, yaw, np.clip(closed, 0.0, 1.0)).astype(np.float32),
                "tactile": (raw - baseline).astype(np.float32), "tactile_baseline": baseline.astype(np.float32),
                "timestamps": timestamps, "success": np.array(True)}
@@ -342,10 +340,10 @@ def import_vital_pickle(pickle_path: Path, out: Path, options: ImportOptions | N
                    "max_roll_pitch_change_rad": max(tilts)},
         "control_hz": options.control_hz, "image_size": options.image_size,
         "wrist_intrinsics": None,  # a fisheye wrist camera whose calibration the pickle does not hold
-        "action_names": list(ACTION_NAMES), "action_units": list(ACTION_UNITS),
-        "action_relative": RELATIVE.tolist(),
+        **action_spec(len(ACTION_NAMES)),
         # The robot's limits are not in the pickle: the extremes the demonstrations reach.
-        "action_low": steps[:, :4].min(0).tolist() + [0.0], "action_high": steps[:, :4].max(0).tolist() + [1.0],
+        "action_low": steps[:, :4].min(0).tolist() + [GRIPPER_RANGE[0]],
+        "action_high": steps[:, :4].max(0).tolist() + [GRIPPER_RANGE[1]],
         "tactile_dim": tactile_dim,
         "tactile_units": "uT, baseline-subtracted, AnySkin [Bx, By, Bz] x 5 chips per skin",
         "mask": {"kind": "binary", "source": mask_source}}

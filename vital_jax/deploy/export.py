@@ -12,14 +12,13 @@ import jax
 import numpy as np
 
 from vital_jax import config as config_io
-from vital_jax.agents import bc, residual
-from vital_jax.agents.checkpoints import Checkpointer, read_run_json
+from vital_jax import spaces
+from vital_jax.agents import bc
 from vital_jax.data import Normaliser, write_json
 from vital_jax.deploy.format import (BASE_PARAMS, FORMAT_VERSION, POLICY_JSON, RESIDUAL_PARAMS, ExportError,
                                      save_params)
-from vital_jax.envs.tactile import TACTILE_CONFIG
 from vital_jax.policy.ensemble import DEFAULT_M
-from vital_jax.policy.residual import make_frozen
+from vital_jax.policy.load import load_policy
 
 ACTION_FIELDS = ("action_names", "action_units", "action_relative", "action_low", "action_high", "control_hz")
 
@@ -53,14 +52,14 @@ def action_spec(metadata: dict) -> dict:
                      "about the base z axis); absolute dims as their units say"}
 
 
-def export_policy(out_dir: Path, config: bc.BCConfig, params, stats: dict, actions: dict, task: str,
+def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normaliser, actions: dict, task: str,
                   residual: ResidualPart | None = None, source: dict | None = None) -> Path:
     """Writes a policy directory; returns the path of its policy.json.
 
     Args:
       config: the BC config (its model config rebuilds the network).
       params: the BC network's parameters.
-      stats: the normalisation statistics (stats.json of the run: actions and tactile mean / std / ...).
+      normaliser: the normalisation the network was trained with (written as `Normaliser.to_stats`).
       actions: `action_spec(...)` of the training data; its length must be the model's action_dim.
       residual: the residual part, if the policy has one.
       source: provenance, e.g. {"run": ..., "checkpoint_step": ...}.
@@ -85,14 +84,14 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, stats: dict, actio
         "observation": {
             "wrist_rgb": {"shape": [c.image_size, c.image_size, 3], "dtype": "uint8", "channels": "RGB",
                           "preprocess": "any H x W: centre-cropped to a square, then resized to the shape with "
-                                        "cv2.INTER_AREA (vital_jax.data.masks.square_resize)"},
+                                        "cv2.INTER_AREA (vital_jax.images.square_resize)"},
             "tactile": {"dim": c.tactile_dim, "units": "uT", "used_by_policy": c.use_tactile,
                         "input": "raw AnySkin readings [Bx, By, Bz] x 5 chips",
                         "baseline": "per-axis median of the first readings after reset, subtracted",
-                        "baseline_readings": TACTILE_CONFIG.num_baseline_readings},
+                        "baseline_readings": spaces.BASELINE_READINGS},
         },
         "action": actions,
-        "normalisation": stats,
+        "normalisation": normaliser.to_stats(),
         "chunk": c.chunk,
         "ensemble": {"enabled": True, "m": DEFAULT_M},
         "parameters": {"base": BASE_PARAMS},
@@ -113,20 +112,12 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, stats: dict, actio
 def export_run(run_dir: Path, out_dir: Path) -> Path:
     """Exports the latest checkpoint of a BC run, or of an RL run (train_rl.py: its BC base, frozen, plus the
     residual actor and offset scale; for RLPD the base action is zero and the actor is the whole policy)."""
-    run = read_run_json(run_dir, "config.json")
-    residual_part, bc_dir = None, Path(run_dir)
-    if "rl" in run:
-        loaded = residual.load(run_dir)
-        frozen = make_frozen(loaded["rl_config"], loaded["bc_params"], loaded["normaliser"], loaded["stats"])
-        residual_part = ResidualPart(config_io.to_dict(loaded["rl_config"]), jax.device_get(loaded["actor"]),
+    policy = load_policy(run_dir)
+    residual_part = None
+    if policy.rl_config is not None:
+        frozen = policy.params[1]
+        residual_part = ResidualPart(config_io.to_dict(policy.rl_config), jax.device_get(policy.actor_params),
                                      np.asarray(frozen.offset_scale))
-        bc_dir = Path(run["bc_run"])
-    config, params, normaliser, bc_run = bc.load(bc_dir)
-    stats = read_run_json(bc_dir, "stats.json")
-    if not jax.tree.all(jax.tree.map(np.array_equal, Normaliser.from_stats(stats), jax.device_get(normaliser))):
-        raise ExportError(f"{bc_dir / 'stats.json'}: differs from the normalisation in the checkpoint")
-    checkpointer = Checkpointer(run_dir)
-    step = checkpointer.latest_step()
-    checkpointer.close()
-    return export_policy(out_dir, config, params, stats, action_spec(bc_run["dataset"]), bc_run["task"],
-                         residual_part, source={"run": str(Path(run_dir).resolve()), "checkpoint_step": step})
+    return export_policy(out_dir, policy.bc_config, policy.bc_params, jax.device_get(policy.normaliser),
+                         action_spec(policy.dataset), policy.task, residual_part,
+                         source={"run": str(policy.run_dir), "checkpoint_step": policy.checkpoint_step})

@@ -9,7 +9,6 @@ resynchronises exactly as on the robot. The others replace the device behind the
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 import tty
@@ -17,6 +16,7 @@ import tty
 import numpy as np
 
 from vital_jax.deploy.hardware import anyskin_message
+from vital_jax.spaces import TACTILE_AXES, TACTILE_CHIPS, heading_to_world
 
 
 class AnySkinDevice:
@@ -27,11 +27,12 @@ class AnySkinDevice:
     """
 
     def __init__(self, rest: np.ndarray | None = None, noise_std: float = 2.0, rate_hz: float = 500.0,
-                 seed: int = 0, num_chips: int = 5):
+                 seed: int = 0, num_chips: int = TACTILE_CHIPS):
         self.num_chips, self.noise_std, self.period = num_chips, noise_std, 1.0 / rate_hz
         # A rest field of a few hundred µT, as the magnetised elastomer gives the simulator's chips.
-        self.rest = np.linspace(-300.0, 300.0, 3 * num_chips) if rest is None else np.asarray(rest, np.float64)
-        self.press = np.zeros(3 * num_chips)
+        self.rest = (np.linspace(-300.0, 300.0, TACTILE_AXES * num_chips) if rest is None
+                     else np.asarray(rest, np.float64))
+        self.press = np.zeros(TACTILE_AXES * num_chips)
         self._rng = np.random.default_rng(seed)
         self._master, self._slave = os.openpty()
         # A USB CDC device is a raw byte stream: no line discipline may turn b"\r" into b"\n" before the reader.
@@ -44,7 +45,7 @@ class AnySkinDevice:
 
     def _stream(self) -> None:
         while not self._stop.is_set():
-            fields = self.rest + self.press + self.noise_std * self._rng.standard_normal(3 * self.num_chips)
+            fields = self.rest + self.press + self.noise_std * self._rng.standard_normal(TACTILE_AXES * self.num_chips)
             temperatures = 25.0 + 0.1 * self._rng.standard_normal(self.num_chips)
             try:
                 os.write(self._master, anyskin_message(temperatures, fields))
@@ -94,8 +95,7 @@ class FakeArm:
             raise RuntimeError("FakeArm: move after stop")
         action = np.asarray(action, np.float64)
         self.moves.append(action.copy())
-        c, s = math.cos(self.pose[3]), math.sin(self.pose[3])
-        self.pose += [c * action[0] - s * action[1], s * action[0] + c * action[1], action[2], action[3]]
+        self.pose += [*heading_to_world(action[0], action[1], self.pose[3]), action[2], action[3]]
         if len(action) > 4:
             self.gripper = float(action[4])
 

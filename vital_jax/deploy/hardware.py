@@ -24,6 +24,8 @@ from typing import Callable, Protocol, TypeVar
 import cv2
 import numpy as np
 
+from vital_jax.spaces import TACTILE_AXES, TACTILE_CHIPS, heading_to_world
+
 T = TypeVar("T")
 
 # The AnySkin board's binary burst stream (the `anyskin` package's burst_mode, the board's
@@ -41,7 +43,7 @@ def anyskin_message(temperatures: np.ndarray, fields: np.ndarray) -> bytes:
     """One message of the burst stream: temperatures (chips,) °C and fields (chips * 3,) µT as [Bx, By, Bz]."""
     chips = len(temperatures)
     values = np.concatenate([np.asarray(temperatures, np.float32)[:, None],
-                             np.asarray(fields, np.float32).reshape(chips, 3)], axis=1)
+                             np.asarray(fields, np.float32).reshape(chips, TACTILE_AXES)], axis=1)
     return struct.pack(f"<{values.size}f", *values.ravel()) + ANYSKIN_TERMINATOR
 
 
@@ -151,7 +153,7 @@ class AnySkin:
     silent board raises AdapterTimeout after `timeout_s` instead of spinning forever.
     """
 
-    def __init__(self, port: str, num_chips: int = 5, timeout_s: float = 0.2, baudrate: int = 115200):
+    def __init__(self, port: str, num_chips: int = TACTILE_CHIPS, timeout_s: float = 0.2, baudrate: int = 115200):
         anyskin = _require("anyskin", "anyskin")
 
         class Reader(anyskin.AnySkinBase):
@@ -208,7 +210,7 @@ class XArm:
     def move(self, action: np.ndarray) -> None:
         yaw = math.radians(self._arm.last_used_position[5])  # degrees, as is_radian=False
         dx, dy = (float(v) * 1000.0 for v in action[:2])  # m -> mm
-        base_dx, base_dy = math.cos(yaw) * dx - math.sin(yaw) * dy, math.sin(yaw) * dx + math.cos(yaw) * dy
+        base_dx, base_dy = (float(v) for v in heading_to_world(dx, dy, yaw))
         self._check(self._arm.set_position(x=base_dx, y=base_dy, z=float(action[2]) * 1000.0, roll=0.0, pitch=0.0,
                                            yaw=math.degrees(float(action[3])), relative=True,
                                            speed=self.speed_mm_s, is_radian=False, wait=False), "set_position")

@@ -15,11 +15,11 @@ What the bridge does at each `act`, in this order, before anything reaches the n
      finite, within the sensor's range), and that neither repeats exactly for too long (a frozen stream);
   2. subtracts the tactile baseline and stops on contact above `SafetyConfig.max_tactile_magnitude`;
   3. centre-crops the image to a square and resizes it to the training size with cv2.INTER_AREA — what the
-     dataset pipeline does to real recordings (`vital_jax.data.masks.square_resize`) and what
+     dataset pipeline does to real recordings (`vital_jax.images.square_resize`) and what
      `load_dataset` does to simulator frames (square already) when the model's size differs;
-  4. runs the one jit-compiled step of the simulator evaluation's actor (`bc_actor`: `bc_chunk` ->
-     `temporal_ensemble`; or, for an RL export, `residual_actor`: the same base plus the residual offset),
-     with the ensembling buffer kept on the device between calls;
+  4. runs the one jit-compiled step of the simulator evaluation's actor (`vital_jax.policy.load.make_actor`:
+     `bc_actor`, i.e. `bc_chunk` -> `temporal_ensemble`; or, for an RL export, `residual_actor`: the same base
+     plus the residual offset), with the ensembling buffer kept on the device between calls;
   5. checks the action is finite and clips it to the exported per-step limits.
 A failed check raises an `UnsafeInput` (a ValueError) and leaves the ensembling state untouched.
 
@@ -40,14 +40,14 @@ import jax
 import numpy as np
 
 from vital_jax import config as config_io
+from vital_jax import spaces
 from vital_jax.agents import bc, residual
 from vital_jax.data import Normaliser
-from vital_jax.data.masks import square_resize
 from vital_jax.deploy.format import ExportError, load_params, read_policy_json
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
-from vital_jax.policy.residual import make_frozen, residual_actor
-from vital_jax.policy.visuotactile import bc_actor
+from vital_jax.images import square_resize
+from vital_jax.policy.load import make_actor
 
 
 class Policy:
@@ -68,16 +68,15 @@ class Policy:
         self.action_low = np.asarray(spec["action"]["low"], np.float32)
         self.action_high = np.asarray(spec["action"]["high"], np.float32)
         self.baseline_readings = int(spec["observation"]["tactile"]["baseline_readings"])
-        if "residual" in spec:  # the final ViTaL (or RLPD) policy: base + residual, as train_rl.py evaluates it
-            rl_config = config_io.from_dict(residual.RLConfig, spec["residual"]["config"])
-            frozen = make_frozen(rl_config, params, normaliser, spec["normalisation"])
-            if not np.allclose(np.asarray(frozen.offset_scale), spec["residual"]["offset_scale"]):
-                raise ExportError(f"{directory}: residual offset_scale disagrees with the normalisation statistics")
-            act, self._init_ensemble = residual_actor(config, rl_config)
-            self._params = jax.device_put((residual_actor_params, frozen))
-        else:
-            act, self._init_ensemble = bc_actor(config, spec["ensemble"]["enabled"], spec["ensemble"]["m"])
-            self._params = jax.device_put((params, normaliser))
+        # An RL export is the final ViTaL (or RLPD) policy: base + residual, as the simulator evaluates it.
+        rl_config = (config_io.from_dict(residual.RLConfig, spec["residual"]["config"]) if "residual" in spec
+                     else None)
+        act, self._init_ensemble, params = make_actor(config, params, normaliser, rl_config, residual_actor_params,
+                                                      spec["ensemble"]["enabled"], spec["ensemble"]["m"])
+        if rl_config is not None and not np.allclose(np.asarray(params[1].offset_scale),
+                                                     spec["residual"]["offset_scale"]):
+            raise ExportError(f"{directory}: residual offset_scale disagrees with the normalisation statistics")
+        self._params = jax.device_put(params)
         self._act = jax.jit(act)
         self._image_repeats = RepeatDetector("camera", self.safety.max_identical)
         self._tactile_repeats = RepeatDetector("skin", self.safety.max_identical)
@@ -140,14 +139,13 @@ class Policy:
 
     def calibrate(self, tactile: np.ndarray) -> bool:
         """Adds one raw skin reading (15,) µT to the baseline; True once `baseline_readings` readings (5) are in
-        and the baseline is their per-axis median (as `vital_jax.envs.tactile.baseline` computes it; not
-        imported from there, which would load the simulator on the robot computer)."""
+        and the baseline is their per-axis median (`vital_jax.spaces.tactile_baseline`, as in the simulator)."""
         if self._baseline is not None:
             raise RuntimeError("the tactile baseline is already set; call reset() to take a new one")
         reading = self._check_tactile(tactile)
         self._calibration.append(reading)
         if len(self._calibration) == self.baseline_readings:
-            self._baseline = np.median(np.stack(self._calibration), axis=0).astype(np.float32)
+            self._baseline = spaces.tactile_baseline(np.stack(self._calibration)).astype(np.float32)
         return self._baseline is not None
 
     def act(self, image: np.ndarray, tactile: np.ndarray | None = None) -> np.ndarray:

@@ -5,14 +5,11 @@ from vital_jax.envs.settings import SETTINGS, get_setting
 from vital_jax.envs.tasks import TASKS, make_task
 from vital_jax.envs.wrappers import AutoReset, Batched, EpisodeLimit
 
-EPISODE_SECONDS = {"usb": 10.0, "plug": 10.0, "key": 10.0, "card": 10.0, "pick": 8.0}
-FAR_EXTRA_SECONDS = 8.0  # the reach from the far start
-
 
 def episode_steps(env: VisuotactileEnv) -> int:
-    """Control steps in one episode of env's task and setting at env's control rate."""
-    seconds = EPISODE_SECONDS[env.task.name] + (FAR_EXTRA_SECONDS if env.setting.far_start else 0.0)
-    return int(round(seconds * env.config.control_hz))
+    """Control steps in one episode of env's task and setting at env's control rate: the task's
+    `episode_seconds` plus the setting's `reach_seconds`."""
+    return int(round((env.task.episode_seconds + env.setting.reach_seconds) * env.config.control_hz))
 
 
 def make_env(task: str, config: EnvConfig | None = None, num_worlds: int = 1, setting: str = "in_domain",

@@ -28,6 +28,7 @@ from mujoco.mjx.warp import render_context as mjx_render_context
 
 import warp as wp
 
+from vital_jax import spaces
 from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
@@ -52,7 +53,7 @@ class EnvConfig:
       render_depth: also return `wrist_depth` (metres along the optical axis).
       control_hz: control rate; 6 for policies (as on the robot), 30 for experts.
       max_speed: largest end-effector speed an action may ask for, m/s per axis; the per-step maximum
-        translation is max_speed / control_hz.
+        translation is max_speed / control_hz (`vital_jax.spaces.step_limits`).
       max_yaw_speed: largest yaw rate, rad/s.
       max_lead: the Cartesian target never leads the measured hand by more than this, metres (anti-windup:
         a blocked plug presses with at most kp * max_lead).
@@ -242,7 +243,7 @@ class VisuotactileEnv:
         data = self._make_data(qpos, ee_target)
         data = self._place_scene(data, target, k_scene)
         data = mjx.forward(self.mjx_model, data)
-        drift = jnp.zeros(tactile.NUM_READINGS, jnp.float32)
+        drift = jnp.zeros(spaces.TACTILE_DIM, jnp.float32)
         skin = qpos[self._skin_qadr]
         readings = jax.vmap(lambda k: tactile.read(k, skin, drift, self.config.tactile))(
             jax.random.split(k_base, self.config.tactile.num_baseline_readings))
@@ -263,7 +264,7 @@ class VisuotactileEnv:
         c = self.config
         bad = ~jnp.all(jnp.isfinite(action))
         action = jnp.where(bad, 0.0, action)
-        max_step = jnp.array([c.max_speed] * 3 + [c.max_yaw_speed]) / c.control_hz
+        max_step = jnp.asarray(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz), jnp.float32)
         delta = jnp.clip(action[:4], -max_step, max_step)
         ee_target = self._move_target(state.info["ee_target"], state.data, delta)
         ctrl = state.data.ctrl.at[:4].set(self._joint_targets(ee_target))
@@ -327,11 +328,9 @@ class VisuotactileEnv:
         return jnp.concatenate([data.site_xpos[self._ee_site], data.qpos[self._hand_qadr[3:]]])
 
     def _move_target(self, ee_target: jax.Array, data: mjx.Data, delta: jax.Array) -> jax.Array:
-        """Moves the Cartesian target by an EE-frame delta, keeping it within max_lead of the hand."""
+        """Moves the Cartesian target by a heading-frame delta, keeping it within max_lead of the hand."""
         c = self.config
-        yaw = ee_target[3]
-        cos, sin = jnp.cos(yaw), jnp.sin(yaw)
-        world_delta = jnp.array([cos * delta[0] - sin * delta[1], sin * delta[0] + cos * delta[1], delta[2], delta[3]])
+        world_delta = jnp.array([*spaces.heading_to_world(delta[0], delta[1], ee_target[3]), delta[2], delta[3]])
         measured = self.ee_pose(data)
         lead = jnp.array([c.max_lead] * 3 + [c.max_lead * 10.0])  # 12 mm, and 0.12 rad for yaw
         target = jnp.clip(ee_target + world_delta, measured - lead, measured + lead)
@@ -349,17 +348,15 @@ class VisuotactileEnv:
         tool_vel = (privileged["tool_pos"] - state.info["tool_pos"]) / self.ctrl_dt
         privileged = {**privileged, "tool_vel": tool_vel}
         success = self.task.success(self.mj_model, data, privileged, self.ctrl_dt)
-        distance = jnp.sum(jnp.abs(privileged["tool_pos"] - privileged["goal_pos"]))
-        reward_success = c.success_bonus * success
-        reward_distance = -c.dense_scale * distance
+        reward = spaces.reward_terms(privileged["tool_pos"], privileged["goal_pos"], success, c.success_bonus,
+                                     c.dense_scale)
         obs = {**state.obs, "tactile": (raw - state.info["tactile_baseline"]).astype(jnp.float32),
                "privileged": jax.tree.map(lambda x: x.astype(jnp.float32), privileged)}
         terminated = success | state.info["failed"]
         info = {**state.info, "terminated": terminated, "tool_pos": privileged["tool_pos"]}
-        metrics = {**state.metrics, "success": success.astype(jnp.float32), "reward_success": reward_success,
-                   "reward_distance": reward_distance}
-        return state.replace(obs=obs, reward=reward_success + reward_distance, done=terminated, info=info,
-                             metrics=metrics)
+        metrics = {**state.metrics, "success": success.astype(jnp.float32), **reward}
+        return state.replace(obs=obs, reward=reward["reward_success"] + reward["reward_distance"], done=terminated,
+                             info=info, metrics=metrics)
 
     def render(self, data: mjx.Data) -> dict[str, jax.Array]:
         """Renders the cameras of a batch of `num_worlds` worlds (data with a leading batch axis).

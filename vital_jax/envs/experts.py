@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from vital_jax import spaces
 from vital_jax.envs.core import VisuotactileEnv
 
 
@@ -54,30 +55,34 @@ def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
     return ExpertState(rng=rng, gain=gain, align=align, pause=zero, phase=zero, timer=zero)
 
 
-def _to_ee_frame(world_delta: jax.Array, yaw: jax.Array) -> jax.Array:
-    """Rotates a world-frame (dx, dy, dz) into the EE frame of a hand at `yaw`."""
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    return jnp.array([c * world_delta[0] + s * world_delta[1], -s * world_delta[0] + c * world_delta[1],
-                      world_delta[2]])
+def _max_step(env: VisuotactileEnv) -> float:
+    """The largest translation (m) one action of env may ask for, per axis."""
+    c = env.config
+    return float(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)[0])
+
+
+def _to_heading(xyz: jax.Array, yaw: jax.Array) -> jax.Array:
+    """(3,): a world-frame translation (x, y, z) in the heading frame of a hand at `yaw` (z is unchanged)."""
+    return jnp.array([*spaces.world_to_heading(xyz[0], xyz[1], yaw), xyz[2]])
 
 
 def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: ExpertState, config: ExpertConfig,
             limit: float):
-    """Applies gain, jitter and hesitation to a world-frame translation; returns the EE-frame action (4,),
+    """Applies gain, jitter and hesitation to a world-frame translation; returns the heading-frame action (4,),
     each translation clipped to `limit` (m) so that the recorded action is the executed one."""
     rng, k_noise, k_start, k_len = jax.random.split(state.rng, 4)
     start = (state.pause == 0) & (jax.random.uniform(k_start) < config.hesitation_prob)
     pause = jnp.where(start, jax.random.randint(k_len, (), 3, config.hesitation_steps + 1), state.pause)
     moving = pause == 0
     xyz = state.gain * action_xyz + config.jitter_std * jax.random.normal(k_noise, (3,))
-    action = jnp.concatenate([jnp.clip(_to_ee_frame(xyz, yaw), -limit, limit), dyaw[None]]) * moving
+    action = jnp.concatenate([jnp.clip(_to_heading(xyz, yaw), -limit, limit), dyaw[None]]) * moving
     return action, state.replace(rng=rng, pause=jnp.maximum(pause - 1, 0))
 
 
 def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     """Aligns the tool over the hole by eye, descends, and, when the skin feels the rim, stops pushing and
     slides the tool sideways until it drops in; then pushes it home (USB, plug, key)."""
-    step = env.config.max_speed / env.config.control_hz
+    step = _max_step(env)
     feel = 5.0 * env.config.tactile.noise_std  # µT: a touch the operator notices
     depth = env.task.depth
 
@@ -106,7 +111,7 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
 def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     """Lines the card up over the slot's start, lowers it until its edge is 2 mm above the floor (by feel
     when it touches first), then swipes it along the slot at a steady pace inside the reader's window."""
-    step = env.config.max_speed / env.config.control_hz
+    step = _max_step(env)
     task = env.task
     swipe_step = 0.6 * task.speed_window[0] / env.config.control_hz + 0.4 * task.speed_window[1] / env.config.control_hz
 
@@ -130,7 +135,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
         action, state = _teleop(xyz, dyaw, ee[3], state, config, step)
         # The swipe is one smooth stroke: no hesitation or gain once it has started.
-        action = jnp.where(state.phase == 2, jnp.concatenate([_to_ee_frame(xyz, ee[3]), dyaw[None]]), action)
+        action = jnp.where(state.phase == 2, jnp.concatenate([_to_heading(xyz, ee[3]), dyaw[None]]), action)
         state = state.replace(phase=state.phase + advance, timer=jnp.where(advance, 0, state.timer + 1))
         return action, state
 
@@ -139,7 +144,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
 
 def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     """Opens, aligns over the block, descends to grasp height, closes, waits, lifts."""
-    step = env.config.max_speed / env.config.control_hz
+    step = _max_step(env)
     pad_below_ee = env.offset_below_ee("hand/skin_pad")  # the pads' centres, 6.9 cm below the ee site
     close_steps = int(0.5 * env.config.control_hz)
 

@@ -24,12 +24,15 @@ from vital_jax.envs.world import Distractor, SceneVariant
 class Setting:
     """target_xy: candidate (x, y) target positions, metres, world frame (one drawn per reset).
     scenes: cluttered configurations (one drawn per reset; empty: the green screen).
-    far_start: the hand starts in `FAR_START` instead of the task's local region."""
+    far_start: the hand starts in `FAR_START` instead of the task's local region.
+    reach_seconds: time added to the task's `episode_seconds` for the reach from the far start, s (0: a local
+      start)."""
 
     name: str
     target_xy: tuple[tuple[float, float], ...]
     scenes: tuple[SceneVariant, ...] = ()
     far_start: bool = False
+    reach_seconds: float = 0.0
 
 
 TRAINING_XY = ((0.0, 0.0),)
@@ -68,7 +71,7 @@ SETTINGS = {
     "spatial": Setting("spatial", SPATIAL_XY),
     "scene": Setting("scene", TRAINING_XY, SCENES),
     "spatial_scene": Setting("spatial_scene", SPATIAL_XY, SCENES),
-    "far": Setting("far", FAR_XY, SCENES, far_start=True),
+    "far": Setting("far", FAR_XY, SCENES, far_start=True, reach_seconds=8.0),
 }
 
 

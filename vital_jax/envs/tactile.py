@@ -28,10 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from vital_jax import spaces
+from vital_jax.spaces import TACTILE_CHIPS, TACTILE_DIM
+
 MU0_OVER_4PI = 1e-7  # vacuum permeability / 4 pi, T m / A
 TESLA_TO_MICROTESLA = 1e6
-NUM_CHIPS = 5
-NUM_READINGS = 3 * NUM_CHIPS
 CHIP_NAMES = ("centre", "+x", "-x", "+z", "-z")
 
 
@@ -80,7 +81,7 @@ class SkinGeometry:
         sx, sz = self.chip_spacing
         offsets = np.array([[0, 0], [sx, 0], [-sx, 0], [0, sz], [0, -sz]])
         return np.stack(
-            [cx + offsets[:, 0], np.full(NUM_CHIPS, self.chip_plane_y), cz + offsets[:, 1]], axis=-1
+            [cx + offsets[:, 0], np.full(TACTILE_CHIPS, self.chip_plane_y), cz + offsets[:, 1]], axis=-1
         )
 
 
@@ -96,7 +97,7 @@ class TactileConfig:
 
     noise_std: float = 2.0
     drift_std: float = 0.3
-    num_baseline_readings: int = 5
+    num_baseline_readings: int = spaces.BASELINE_READINGS
 
 
 # Both pass through jit/vmap as pytrees: the geometry is all static, the noise levels are data.
@@ -161,7 +162,7 @@ def magnetic_field(skin_qpos: jax.Array, geometry: SkinGeometry = SKIN_GEOMETRY)
     dist = jnp.linalg.norm(r, axis=-1, keepdims=True)
     r_hat = r / dist
     field = MU0_OVER_4PI * (3.0 * (r_hat @ moment)[..., None] * r_hat - moment) / dist**3
-    return (TESLA_TO_MICROTESLA * field.sum(axis=1)).reshape(NUM_READINGS)
+    return (TESLA_TO_MICROTESLA * field.sum(axis=1)).reshape(TACTILE_DIM)
 
 
 def read(
@@ -172,7 +173,7 @@ def read(
     geometry: SkinGeometry = SKIN_GEOMETRY,
 ) -> jax.Array:
     """One raw sensor reading (15,) in µT: field + drift (15,) µT + Gaussian noise of std noise_std."""
-    noise = config.noise_std * jax.random.normal(rng, (NUM_READINGS,), jnp.float32)
+    noise = config.noise_std * jax.random.normal(rng, (TACTILE_DIM,), jnp.float32)
     return magnetic_field(skin_qpos, geometry) + drift + noise
 
 
@@ -180,10 +181,11 @@ def drift_step(
     rng: jax.Array, drift: jax.Array, dt: float, config: TactileConfig = TACTILE_CONFIG
 ) -> jax.Array:
     """Advance the (15,) µT drift by dt seconds of a random walk: += drift_std * sqrt(dt) * N(0, 1)."""
-    step = config.drift_std * jnp.sqrt(dt) * jax.random.normal(rng, (NUM_READINGS,), jnp.float32)
+    step = config.drift_std * jnp.sqrt(dt) * jax.random.normal(rng, (TACTILE_DIM,), jnp.float32)
     return drift + step
 
 
 def baseline(readings: jax.Array) -> jax.Array:
-    """Per-axis median over the first axis of (num_baseline_readings, 15) readings, as on the robot."""
-    return jnp.median(readings, axis=0)
+    """Per-axis median over the first axis of (num_baseline_readings, 15) readings, µT, as on the robot
+    (`vital_jax.spaces.tactile_baseline`); a JAX array."""
+    return spaces.tactile_baseline(jnp.asarray(readings))

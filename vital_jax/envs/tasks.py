@@ -32,6 +32,8 @@ class Task:
       start_site: the hand point whose start region is given (a tool tip, or the pads for pick).
       start_offset: centre of that point's start region, relative to the target frame.
       start_half_extent: half sizes (x, y, z) of the start box around `start_offset`.
+      episode_seconds: length of an episode from the local start region, s (a far start adds the reach's
+        `Setting.reach_seconds`).
       start_yaw: half range (rad) of the random initial yaw.
       gripper_action: whether the action has a gripper command (5 values instead of 4).
       gripper_start: the initial gripper command, 0 = open, 1 = closed on the held tool.
@@ -44,6 +46,7 @@ class Task:
     start_site: str
     start_offset: tuple[float, float, float]
     start_half_extent: tuple[float, float, float]
+    episode_seconds: float
     start_yaw: float = 0.05
     gripper_action: bool = False
     gripper_start: float = 1.0
@@ -177,7 +180,7 @@ def _build(name: str) -> Task:
         world = WorldSpec(target_file="usb_port.xml", tool_file="usb_plug.xml", pairs=_pairs(("metal",), walls))
         return Insertion(name=name, world=world, target_body="target/port", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.025 + 0.10), grip_width=0.008, tips=(("tool/tip", "target/port_bottom"),),
-                         tool_body="tool/plug", depth=0.012, clearance=0.0004, **local)
+                         tool_body="tool/plug", depth=0.012, clearance=0.0004, episode_seconds=10.0, **local)
     if name == "plug":
         around = ("base", "centre", "side_{0}_yp", "side_{0}_yn", "outer_{0}")
         pairs = tuple(p for prong in "ab" for p in _pairs((f"prong_{prong}",), (g.format(prong) for g in around)))
@@ -185,25 +188,25 @@ def _build(name: str) -> Task:
         return Insertion(name=name, world=world, target_body="target/socket", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.012,
                          tips=(("tool/tip_a", "target/bottom_a"), ("tool/tip_b", "target/bottom_b")),
-                         tool_body="tool/plug", depth=0.015, clearance=0.0004, **local)
+                         tool_body="tool/plug", depth=0.015, clearance=0.0004, episode_seconds=10.0, **local)
     if name == "key":
         walls = ("wall_xp", "wall_xn", "wall_yp", "wall_yn", "base")
         world = WorldSpec(target_file="lock.xml", tool_file="key.xml", pairs=_pairs(("blade",), walls))
         return Insertion(name=name, world=world, target_body="target/lock", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.004, tips=(("tool/tip", "target/bottom"),),
-                         tool_body="tool/key", depth=0.02, clearance=0.0003, **local)
+                         tool_body="tool/key", depth=0.02, clearance=0.0003, episode_seconds=10.0, **local)
     if name == "card":
         world = WorldSpec(target_file="card_reader.xml", tool_file="card.xml",
                           pairs=_pairs(("card",), ("base", "wall_yp", "wall_yn")), wrist_camera=CARD_CAMERA)
         # The paper's card region: a 4 x 4 x 2 cm box in front of the reader (here: before the slot's start).
         return CardSwipe(name=name, world=world, target_body="target/reader", start_site="tool/edge",
                          start_offset=(-0.045, 0.0, 0.027 + 0.03), start_half_extent=(0.02, 0.02, 0.01),
-                         grip_width=0.00076)
+                         grip_width=0.00076, episode_seconds=10.0)
     if name == "pick":
         world = WorldSpec(target_file="block.xml", pairs=PICK_PAIRS, target_mocap=False)
         return PickBlock(name=name, world=world, target_body="target/block", start_site="hand/tool_mount",
                          start_offset=(0.0, 0.0, 0.04 + 0.10), gripper_action=True, gripper_start=0.0,
-                         **local)
+                         episode_seconds=8.0, **local)
     raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
 
 

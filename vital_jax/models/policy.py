@@ -10,6 +10,7 @@ from flax import linen as nn
 from vital_jax.models.mlp import ActionHead, TactileMLP
 from vital_jax.models.resnet import ResNetEncoder
 from vital_jax.models.transformer import INIT_STD, CausalTransformer
+from vital_jax.spaces import TACTILE_DIM
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +37,7 @@ class BCModelConfig:
     stage_sizes: tuple[int, ...] = (2, 2, 2, 2)
     image_pool: str = "mean"
     hidden: int = 256
-    tactile_dim: int = 15
+    tactile_dim: int = TACTILE_DIM
     use_tactile: bool = True
     layers: int = 8
     heads: int = 4

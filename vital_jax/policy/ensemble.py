@@ -39,6 +39,12 @@ def ensemble_init(chunk: int, action_dim: int) -> EnsembleState:
                          valid=jnp.zeros((chunk,), bool))
 
 
+def empty_ensembles(chunk: int, action_dim: int, num_worlds: int) -> EnsembleState:
+    """One empty ensemble per world: `ensemble_init` with a leading world axis of `num_worlds`."""
+    one = ensemble_init(chunk, action_dim)
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (num_worlds,) + x.shape), one)
+
+
 def ensemble_reset(state: EnsembleState, reset: jax.Array | bool = True) -> EnsembleState:
     """Forgets all predictions where `reset` (a scalar bool, e.g. the world's `done`), else returns `state`."""
     return EnsembleState(buffer=jnp.where(reset, jnp.zeros_like(state.buffer), state.buffer),

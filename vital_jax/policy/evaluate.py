@@ -5,17 +5,21 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import numpy as np
 
-from vital_jax.envs import Batched, env_preset, episode_steps, make_env
+from vital_jax import config as config_io
+from vital_jax.envs import Batched, EnvConfig, episode_steps, make_env
 from vital_jax.envs.rollout import jit_rollout, split_episodes
+from vital_jax.policy.load import LoadedPolicy
 
 
-def eval_env(task: str, setting: str, image_size: int, num_worlds: int, env_preset_name: str = "cpu",
-             control_hz: float = 6.0) -> Batched:
-    """The batched env a policy trained on `image_size` wrist images is evaluated in (6 Hz, as in the paper)."""
-    config = dataclasses.replace(env_preset(env_preset_name), image_size=image_size, control_hz=control_hz)
+def eval_env(task: str, setting: str, config: EnvConfig, num_worlds: int) -> Batched:
+    """The batched env of `task` in `setting` under `config` (a run's recorded EnvConfig)."""
     return Batched(make_env(task, config, num_worlds, setting))
+
+
+def policy_env_config(policy: LoadedPolicy, **changes) -> EnvConfig:
+    """The EnvConfig a loaded run was trained for (its record's `env`), with `changes` applied."""
+    return dataclasses.replace(config_io.from_dict(EnvConfig, policy.env), **changes)
 
 
 def evaluate(env: Batched, act, init_policy, episodes: int, seed: int = 0, params=None,

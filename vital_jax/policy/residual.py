@@ -22,24 +22,38 @@ from vital_jax.policy.ensemble import DEFAULT_M, EnsembleState, ensemble_init, t
 
 
 class Frozen(struct.PyTreeNode):
-    """What the RL phase keeps fixed: the BC network, its normaliser and the action scales (data units)."""
+    """The frozen base policy of the RL phase, as one object (Octo's model-object pattern): the BC network
+    and its normaliser, the action scales, and the configs that say how to run them. The configs are static
+    (part of the tree's structure), so a jit-compiled function taking a Frozen retraces only for new configs.
 
+    Attributes:
+      bc_config: the BC run's config (the network, its inputs and augmentation).
+      rl_config: the RL run's config (the method: "vital" composes base + residual, "rlpd" has no base).
+      bc_params, normaliser: the BC network's parameters and the data's normalisation.
+      action_scale: (A,) the data's largest absolute action; base actions are divided by it.
+      offset_scale: (A,) the residual bound (vital) or the whole action range (rlpd), data units.
+    """
+
+    bc_config: bc.BCConfig = struct.field(pytree_node=False)
+    rl_config: residual.RLConfig = struct.field(pytree_node=False)
     bc_params: dict
     normaliser: Normaliser
-    action_scale: jnp.ndarray  # (A,): the data's largest absolute action; base actions are divided by it
-    offset_scale: jnp.ndarray  # (A,): the residual bound (vital) or the whole action range (rlpd)
+    action_scale: jnp.ndarray
+    offset_scale: jnp.ndarray
 
 
-def make_frozen(rl_config: residual.RLConfig, bc_params, normaliser: Normaliser, stats: dict) -> Frozen:
-    action_scale = jnp.maximum(jnp.asarray(stats["actions"]["max_abs"], jnp.float32), 1e-6)
+def make_frozen(bc_config: bc.BCConfig, rl_config: residual.RLConfig, bc_params, normaliser: Normaliser) -> Frozen:
+    """The frozen base of a BC run for an RL run of `rl_config`: offset_scale = offset_fraction x the data's
+    largest absolute action (vital), or that whole range (rlpd)."""
+    action_scale = jnp.maximum(jnp.asarray(normaliser.action_max_abs, jnp.float32), 1e-6)
     fraction = rl_config.offset_fraction if rl_config.method == "vital" else 1.0
-    return Frozen(bc_params, normaliser, action_scale, fraction * action_scale)
+    return Frozen(bc_config, rl_config, bc_params, normaliser, action_scale, fraction * action_scale)
 
 
-def encode(bc_config: bc.BCConfig, frozen: Frozen, wrist_rgb, tactile, relevance=None, key=None,
-           semantic: bool = True) -> jax.Array:
+def encode(frozen: Frozen, wrist_rgb, tactile, relevance=None, key=None, semantic: bool = True) -> jax.Array:
     """Features (B, F) of observations wrist_rgb uint8 (B, H, W, 3), tactile µT (B, D); augmented when a
     key is given (the BC run's shift and colour jitter, plus background replacement if `semantic`)."""
+    bc_config = frozen.bc_config
     augment_config = dataclasses.replace(bc_config.augment, semantic=semantic)
     inputs = bc.model_inputs(bc_config, frozen.normaliser, wrist_rgb[:, None], tactile[:, None],
                              None if relevance is None else relevance[:, None], key, augment_config)
@@ -47,41 +61,44 @@ def encode(bc_config: bc.BCConfig, frozen: Frozen, wrist_rgb, tactile, relevance
     return jnp.concatenate([image[:, 0]] + ([] if touch is None else [touch[:, 0]]), -1)
 
 
-def base_chunk(bc_config: bc.BCConfig, frozen: Frozen, features: jax.Array) -> jax.Array:
+def base_chunk(frozen: Frozen, features: jax.Array) -> jax.Array:
     """BC action chunks (B, chunk, A) in data units from features (B, F)."""
-    hidden = bc_config.model.hidden
-    image = features[:, None, :hidden]
-    touch = features[:, None, hidden:] if bc_config.model.use_tactile else None
-    chunks = BCPolicy(bc_config.model).apply(frozen.bc_params, image, touch,
-                                             method=BCPolicy.actions_from_features)
+    model = frozen.bc_config.model
+    image = features[:, None, :model.hidden]
+    touch = features[:, None, model.hidden:] if model.use_tactile else None
+    chunks = BCPolicy(model).apply(frozen.bc_params, image, touch, method=BCPolicy.actions_from_features)
     return frozen.normaliser.unnormalise_actions(chunks[:, -1])
 
 
-def compose(rl_config: residual.RLConfig, actor_params, frozen: Frozen, features, base) -> tuple[jax.Array, jax.Array]:
-    """(action, offset in [-1, 1]) for features (B, F) and base actions (B, A), deterministically."""
-    offset = residual.policy_offset(rl_config, actor_params, features, base / frozen.action_scale)
-    return base + offset * frozen.offset_scale, offset
+def actor_offset(frozen: Frozen, actor_params, features, base) -> jax.Array:
+    """The actor's offset in [-1, 1]^A (deterministic) for features (B, F) and base actions (B, A), data units."""
+    return residual.policy_offset(frozen.rl_config, actor_params, features, base / frozen.action_scale)
 
 
-def base_actions(bc_config, rl_config, frozen, features, ensemble: EnsembleState, m: float = DEFAULT_M):
+def compose(frozen: Frozen, base, offset) -> jax.Array:
+    """The executed action (B, A), data units: base + offset * offset_scale, offset in [-1, 1]^A."""
+    return base + offset * frozen.offset_scale
+
+
+def base_actions(frozen: Frozen, features, ensemble: EnsembleState, m: float = DEFAULT_M):
     """The temporally ensembled base action per world (zeros for RLPD) and the updated ensembles."""
-    if rl_config.method == "rlpd":
-        return jnp.zeros((features.shape[0], bc_config.model.action_dim)), ensemble
-    chunks = base_chunk(bc_config, frozen, features)
+    if frozen.rl_config.method == "rlpd":
+        return jnp.zeros((features.shape[0], frozen.bc_config.model.action_dim)), ensemble
+    chunks = base_chunk(frozen, features)
     return jax.vmap(functools.partial(temporal_ensemble, m=m))(ensemble, chunks)
 
 
-@functools.cache  # the same functions for the same configs: one compiled rollout per run
-def residual_actor(bc_config: bc.BCConfig, rl_config: residual.RLConfig):
-    """(act, init_policy) for `vital_jax.envs.rollout` with params = (actor params, Frozen): the final
-    policy base + residual, deterministic."""
+@functools.cache  # the same functions for the same config: one compiled rollout per run
+def residual_actor(bc_config: bc.BCConfig):
+    """(act, init_policy) for `vital_jax.envs.rollout` with params = (actor params, Frozen of `bc_config`):
+    the final policy base + residual, deterministic."""
 
     def act(params, obs: dict, state: EnsembleState):
         actor_params, frozen = params
-        features = encode(bc_config, frozen, obs["wrist_rgb"][None], obs["tactile"][None])
+        features = encode(frozen, obs["wrist_rgb"][None], obs["tactile"][None])
         batched = jax.tree.map(lambda x: x[None], state)
-        base, batched = base_actions(bc_config, rl_config, frozen, features, batched)
-        action, _ = compose(rl_config, actor_params, frozen, features, base)
+        base, batched = base_actions(frozen, features, batched)
+        action = compose(frozen, base, actor_offset(frozen, actor_params, features, base))
         return action[0], jax.tree.map(lambda x: x[0], batched)
 
     def init_policy(rng):

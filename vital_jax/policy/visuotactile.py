@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 
 import jax
-import jax.numpy as jnp
 
 from vital_jax.agents import bc
 from vital_jax.data import Normaliser

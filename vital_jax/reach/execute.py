@@ -31,9 +31,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vital_jax.envs import EPISODE_SECONDS, FAR_EXTRA_SECONDS, Batched, EnvConfig, env_preset, get_setting, make_env
+from vital_jax import spaces
+from vital_jax.envs import Batched, EnvConfig, env_preset, get_setting, make_env
 from vital_jax.envs.core import VisuotactileEnv
-from vital_jax.envs.experts import _to_ee_frame
 from vital_jax.envs.rollout import rollout
 from vital_jax.envs.settings import Setting
 from vital_jax.reach.camera import deproject, project
@@ -41,7 +41,7 @@ from vital_jax.reach.learned import LearnedLocaliser, LocaliserConfig
 from vital_jax.reach.localisers import (TARGET_PROMPTS, Localiser, MolmoHTTPLocaliser, MolmoLocaliser, NotFound,
                                         OracleLocaliser)
 
-REACH_SECONDS = FAR_EXTRA_SECONDS  # the reach's share of a far episode; the local policy gets EPISODE_SECONDS
+REACH_SECONDS = get_setting("far").reach_seconds  # the reach's share of a far episode; then Task.episode_seconds
 DEPTH_WINDOW = 3  # px: the median over 3 x 3 pixels suits the simulator's 64-128 px images (camera.depth_at)
 # Random training positions for the learned localiser: a square that covers every evaluation position
 # (settings.SPATIAL_XY and FAR_XY lie within 0.32 m of the centre) and stays on the 0.8 m mat.
@@ -185,8 +185,7 @@ def reach_goals(env: Batched, state, points: np.ndarray, found: np.ndarray,
     yaw = np.where(found, yaw, ee_target[:, 3])
     offset = ee_target[:, :3] - site
     turn = yaw - ee_target[:, 3]
-    cos, sin = np.cos(turn), np.sin(turn)
-    offset[:, :2] = np.stack([cos * offset[:, 0] - sin * offset[:, 1], sin * offset[:, 0] + cos * offset[:, 1]], 1)
+    offset[:, :2] = np.stack(spaces.heading_to_world(offset[:, 0], offset[:, 1], turn), 1)
     ee_goal = np.concatenate([site_goal + offset, yaw[:, None]], axis=1)
     return {"site_goal": site_goal, "yaw": yaw, "region_centre": np.where(found[:, None], centres, np.nan),
             "region_half": half, "ee_goal": ee_goal}
@@ -196,15 +195,16 @@ def _reach(env: Batched, state, ee_goal: jax.Array, num_steps: int):
     """Drives every world's EE target straight at `ee_goal` (N, 4) for `num_steps` control steps, then
     renders the cameras once. Returns (state, the start site's path (num_steps, N, 3), world, m)."""
     config, task = env.config, env.task
-    max_step = jnp.array([config.max_speed] * 3 + [config.max_yaw_speed]) / config.control_hz
+    max_step = jnp.asarray(spaces.step_limits(config.max_speed, config.max_yaw_speed, config.control_hz), jnp.float32)
     site = env.mj_model.site(task.start_site).id
     gripper = jnp.full((env.num_worlds, 1), task.gripper_start) if task.gripper_action else None
 
     def body(state, _):
         target = state.info["ee_target"]
         # The env turns an action's translation by the EE target's yaw: undo that to move straight at the goal.
-        translation = jax.vmap(_to_ee_frame)(ee_goal[:, :3] - target[:, :3], target[:, 3])
-        action = jnp.clip(jnp.concatenate([translation, ee_goal[:, 3:] - target[:, 3:]], axis=1), -max_step, max_step)
+        delta = ee_goal - target
+        heading = jnp.stack(spaces.world_to_heading(delta[:, 0], delta[:, 1], target[:, 3]), axis=1)
+        action = jnp.clip(jnp.concatenate([heading, delta[:, 2:]], axis=1), -max_step, max_step)
         if gripper is not None:
             action = jnp.concatenate([action, gripper], axis=1)
         # The one-world step, without rendering: the reach reads only the hand's state.
@@ -246,7 +246,7 @@ def reach_then_execute(env: Batched, localiser_for: LocaliserFor, act, init_poli
       localiser_for: a world's true pixel -> its localiser (see `localiser_factory`).
       act, init_policy, params: the local policy, as for `vital_jax.envs.rollout.rollout` (one world).
       rng: seeds the resets, the sampled start poses and the policy.
-      local_steps: control steps of the local policy (default: the task's episode, EPISODE_SECONDS).
+      local_steps: control steps of the local policy (default: the task's episode, `Task.episode_seconds`).
       reach_seconds: time for the reach (the hand holds still once there).
       keep: observation keys of the local phase to return in `trajectory`.
 
@@ -262,7 +262,7 @@ def reach_then_execute(env: Batched, localiser_for: LocaliserFor, act, init_poli
     if env.config.third_person_size <= 0:
         raise ValueError("reach_then_execute needs the third-person camera: set EnvConfig.third_person_size > 0")
     hz = env.config.control_hz
-    local_steps = int(round(EPISODE_SECONDS[env.task.name] * hz)) if local_steps is None else local_steps
+    local_steps = int(round(env.task.episode_seconds * hz)) if local_steps is None else local_steps
     k_reset, k_start, k_policy = jax.random.split(rng, 3)
     state = jit_reset(env, jax.random.split(k_reset, env.num_worlds))
     host = jax.device_get(state)

@@ -35,12 +35,12 @@ import optax
 from flax import linen as nn
 from flax import struct
 
-from vital_jax.agents.checkpoints import Checkpointer, read_run_json
+from vital_jax.runs import Checkpointer, read_run_json
 from vital_jax.augment import AugmentConfig, colour_jitter
 from vital_jax.config import from_dict, to_dict
 from vital_jax.data import write_json
 from vital_jax.models.resnet import RGB_MEAN, RGB_STD, group_norm
-from vital_jax.reach.localisers import TARGET_PROMPTS, Detection, NotFound, _check_prompt, _check_rgb
+from vital_jax.reach.localisers import TARGET_PROMPTS, Detection, NotFound, check_prompt, check_rgb
 
 NEIGHBOURHOOD = 1  # cells on each side of the best cell that count towards the confidence and get offsets
 
@@ -280,12 +280,12 @@ class LearnedLocaliser:
     def locate(self, rgb: np.ndarray, prompt: str) -> Detection:
         """The target's pixel in `rgb`, uint8 (S, S, 3) of the simulator's third-person camera; NotFound below
         the confidence threshold. ValueError for another image size or another task's prompt."""
-        height, width = _check_rgb(rgb)
+        height, width = check_rgb(rgb)
         size = self.config.image_size
         if (height, width) != (size, size):
             raise ValueError(f"the learned localiser was trained on {size}x{size} images, got {width}x{height} "
                              "(render the third-person camera at that size: EnvConfig.third_person_size)")
-        if _check_prompt(prompt) != self.prompt:
+        if check_prompt(prompt) != self.prompt:
             raise ValueError(f"the learned localiser finds {self.prompt!r} (task {self.config.task!r}), not "
                              f"{prompt!r}")
         pixels, confidence = jax.device_get(predict(self.config, self.params, rgb[None]))

@@ -65,7 +65,7 @@ class Localiser(Protocol):
         ...
 
 
-def _check_rgb(rgb: np.ndarray) -> tuple[int, int]:
+def check_rgb(rgb: np.ndarray) -> tuple[int, int]:
     """(height, width) of a uint8 (H, W, 3) image; ValueError otherwise."""
     if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
         shape = getattr(rgb, "shape", None)
@@ -76,7 +76,8 @@ def _check_rgb(rgb: np.ndarray) -> tuple[int, int]:
     return rgb.shape[0], rgb.shape[1]
 
 
-def _check_prompt(prompt: str) -> str:
+def check_prompt(prompt: str) -> str:
+    """`prompt`, checked to be a non-empty string; ValueError otherwise."""
     if not isinstance(prompt, str) or not prompt.strip():
         raise ValueError(f"prompt must be a non-empty string, got {prompt!r}")
     return prompt
@@ -182,8 +183,8 @@ class OracleLocaliser:
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
     def locate(self, rgb: np.ndarray, prompt: str) -> Detection:
-        height, width = _check_rgb(rgb)
-        _check_prompt(prompt)
+        height, width = check_rgb(rgb)
+        check_prompt(prompt)
         u, v = self.true_pixel
         if not (0.0 <= u <= width and 0.0 <= v <= height):
             raise NotFound(f"the target's pixel ({u:.1f}, {v:.1f}) is outside the {width}x{height} image")
@@ -229,15 +230,15 @@ class MolmoLocaliser:
         """Molmo's text answer to `prompt` about `rgb`, uint8 (H, W, 3)."""
         from PIL import Image  # a dependency of transformers' image processors
 
-        _check_rgb(rgb)
-        inputs = self._processor.process(images=[Image.fromarray(rgb)], text=_check_prompt(prompt))
+        check_rgb(rgb)
+        inputs = self._processor.process(images=[Image.fromarray(rgb)], text=check_prompt(prompt))
         inputs = {name: value.to(self._model.device).unsqueeze(0) for name, value in inputs.items()}
         output = self._model.generate_from_batch(inputs, self._generation, tokenizer=self._processor.tokenizer)
         answer_tokens = output[0, inputs["input_ids"].size(1):]
         return self._processor.tokenizer.decode(answer_tokens, skip_special_tokens=True)
 
     def locate(self, rgb: np.ndarray, prompt: str) -> Detection:
-        height, width = _check_rgb(rgb)
+        height, width = check_rgb(rgb)
         return detection_from_molmo(self.answer(rgb, prompt), width, height)
 
 
@@ -261,11 +262,11 @@ class MolmoHTTPLocaliser:
 
     def answer(self, rgb: np.ndarray, prompt: str) -> str:
         """The server's text answer to `prompt` about `rgb`, uint8 (H, W, 3); LocaliserError if none."""
-        _check_rgb(rgb)
+        check_rgb(rgb)
         ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))  # OpenCV encodes BGR
         if not ok:
             raise LocaliserError("could not encode the image as PNG")
-        body = json.dumps({"prompt": _check_prompt(prompt), "image": base64.b64encode(png.tobytes()).decode()})
+        body = json.dumps({"prompt": check_prompt(prompt), "image": base64.b64encode(png.tobytes()).decode()})
         request = urllib.request.Request(self.url, data=body.encode(), method="POST",
                                          headers={"Content-Type": "application/json"})
         try:
@@ -284,5 +285,5 @@ class MolmoHTTPLocaliser:
         return payload["text"]
 
     def locate(self, rgb: np.ndarray, prompt: str) -> Detection:
-        height, width = _check_rgb(rgb)
+        height, width = check_rgb(rgb)
         return detection_from_molmo(self.answer(rgb, prompt), width, height)

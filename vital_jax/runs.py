@@ -1,13 +1,17 @@
-"""Run directories and Orbax checkpoints: RUN/config.json, RUN/stats.json, RUN/checkpoints/<step>/.
+"""Run directories: RUN/config.json (the run's record), RUN/stats.json, RUN/metrics.jsonl, RUN/checkpoints/.
 
-A checkpoint holds one pytree (an agent's whole state: parameters, optimiser state, step, rng,
-normalisation); it is restored against an abstract template built from RUN/config.json, so a run
-directory describes itself and nothing has to be remembered from the training command.
+Every training command (BC, RL, the localiser) writes one. A checkpoint holds named pytrees (an agent's
+whole state: parameters, optimiser state, step, rng, normalisation); it is restored against an abstract
+template built from RUN/config.json, so a run directory describes itself and nothing has to be remembered
+from the training command. Paths a record names (the dataset, the BC run under an RL run) are stored
+relative to the run directory (`relative_path`, `resolve_path`), so a tree of runs can be moved or copied
+elsewhere and still loads. Simulator-free: the deploy side reads runs too.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -48,6 +52,20 @@ class Checkpointer:
         self.manager.close()
 
 
+class RunMismatch(ValueError):
+    """A run directory that already holds a different run (resuming must repeat the same arguments)."""
+
+
+def relative_path(run_dir: Path, path: Path) -> str:
+    """`path` as the record of the run at `run_dir` stores it: relative to the run directory."""
+    return os.path.relpath(Path(path).resolve(), Path(run_dir).resolve())
+
+
+def resolve_path(run_dir: Path, stored: str) -> Path:
+    """A path stored in the record of the run at `run_dir` (relative to it, or absolute), resolved."""
+    return (Path(run_dir) / stored).resolve()
+
+
 def read_run_json(run_dir: Path, name: str) -> dict:
     """RUN/<name> (config.json, stats.json, ...); FileNotFoundError naming the run when it is missing."""
     path = Path(run_dir) / name
@@ -58,14 +76,15 @@ def read_run_json(run_dir: Path, name: str) -> dict:
 
 def start_run(run_dir: Path, record: dict, identity: tuple[str, ...], stats_from: Path) -> None:
     """Writes RUN/config.json (`record`) and copies `stats_from` to RUN/stats.json, or, when the run exists,
-    checks that its `identity` keys match `record` (a resumed run must be the same run)."""
+    checks that its `identity` keys match `record` (a resumed run must be the same run): RunMismatch if not."""
     run_dir = Path(run_dir)
     path = run_dir / "config.json"
     if path.exists():
         existing = json.loads(path.read_text())
         if any(existing.get(key) != record[key] for key in identity):
-            raise SystemExit(f"{run_dir} holds a run with a different config; choose another --out or the same "
-                             f"arguments to resume it")
+            differ = [key for key in identity if existing.get(key) != record[key]]
+            raise RunMismatch(f"{run_dir} holds a run with a different {', '.join(differ)}; choose another --out "
+                              f"or the same arguments to resume it")
         return
     run_dir.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=2) + "\n")

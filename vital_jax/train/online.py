@@ -15,13 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from vital_jax.agents import bc, residual
+from vital_jax import spaces
+from vital_jax.agents import residual
 from vital_jax.data import Dataset, iter_episodes
-from vital_jax.data.sim import RELEVANT_CLASSES
 from vital_jax.data.replay import Replay, n_step_sample, replay_init, replay_insert
-from vital_jax.envs.core import State
-from vital_jax.policy.ensemble import EnsembleState, ensemble_init
-from vital_jax.policy.residual import Frozen, base_actions, compose, encode
+from vital_jax.data.sim import RELEVANT_CLASSES
+from vital_jax.envs import EnvConfig, State
+from vital_jax.policy.ensemble import EnsembleState, empty_ensembles
+from vital_jax.policy.residual import Frozen, actor_offset, base_actions, compose, encode
 
 
 class Carry(struct.PyTreeNode):
@@ -33,62 +34,58 @@ class Carry(struct.PyTreeNode):
     features: jnp.ndarray       # (W, F) un-augmented features of the current observation (for acting)
 
 
-def stored_obs(rl_config, bc_config, frozen, key, wrist_rgb, tactile, relevance):
+def stored_obs(frozen: Frozen, key, wrist_rgb, tactile, relevance):
     """What the replay keeps of observations (W, ...): raw pixels, or (W, K, F) augmented features."""
+    rl_config = frozen.rl_config
     if rl_config.replay == "pixels":
         return {"wrist_rgb": wrist_rgb, "tactile": tactile, "relevance": relevance}
-    copies = rl_config.feature_copies
-    keys = jax.random.split(key, copies)
-    feats = jax.vmap(lambda k: encode(bc_config, frozen, wrist_rgb, tactile, relevance, k, rl_config.semantic))(keys)
+    keys = jax.random.split(key, rl_config.feature_copies)
+    feats = jax.vmap(lambda k: encode(frozen, wrist_rgb, tactile, relevance, k, rl_config.semantic))(keys)
     return jnp.swapaxes(feats, 0, 1)
 
 
-def featurise(rl_config, bc_config, frozen, key, stored) -> jax.Array:
+def featurise(frozen: Frozen, key, stored) -> jax.Array:
     """Features (B, F) of sampled stored observations: one random copy, or augment + encode pixels."""
-    if rl_config.replay == "pixels":
-        return encode(bc_config, frozen, stored["wrist_rgb"], stored["tactile"], stored["relevance"], key,
-                      rl_config.semantic)
+    if frozen.rl_config.replay == "pixels":
+        return encode(frozen, stored["wrist_rgb"], stored["tactile"], stored["relevance"], key,
+                      frozen.rl_config.semantic)
     pick = jax.random.randint(key, (stored.shape[0],), 0, stored.shape[1])
     return stored[jnp.arange(stored.shape[0]), pick]
 
 
-def _empty_ensembles(bc_config, num_worlds: int) -> EnsembleState:
-    """One empty temporal ensemble per world (leading world axis)."""
-    one = ensemble_init(bc_config.model.chunk, bc_config.model.action_dim)
-    return jax.tree.map(lambda x: jnp.broadcast_to(x, (num_worlds,) + x.shape), one)
+def _fresh_start(frozen: Frozen, obs: dict, num_worlds: int):
+    """(features, base actions, ensembles) of worlds that start an episode at observation `obs`."""
+    features = encode(frozen, obs["wrist_rgb"], obs["tactile"])
+    ensemble = empty_ensembles(frozen.bc_config.model.chunk, frozen.bc_config.model.action_dim, num_worlds)
+    base, ensemble = base_actions(frozen, features, ensemble)
+    return features, base, ensemble
 
 
-def start(env, rl_config, bc_config, frozen, rng) -> Carry:
+def start(env, frozen: Frozen, rng) -> Carry:
     """Resets every world and computes the first base actions."""
     state = env.reset(jax.random.split(rng, env.num_worlds))
-    features = encode(bc_config, frozen, state.obs["wrist_rgb"], state.obs["tactile"])
-    ensemble = _empty_ensembles(bc_config, env.num_worlds)
-    base, ensemble = base_actions(bc_config, rl_config, frozen, features, ensemble)
+    features, base, ensemble = _fresh_start(frozen, state.obs, env.num_worlds)
     return Carry(state, ensemble, base, features)
 
 
-def interact(env, rl_config, bc_config, frozen: Frozen, actor_params, carry: Carry, key, std):
+def interact(env, frozen: Frozen, actor_params, carry: Carry, key, std):
     """One batched env step with exploration; returns (next carry, the transition for the replay)."""
     k_noise, k_obs, k_next = jax.random.split(key, 3)
-    _, offset = compose(rl_config, actor_params, frozen, carry.features, carry.base)
-    offset = residual.explore(rl_config, k_noise, offset, std)
-    action = carry.base + offset * frozen.offset_scale
+    offset = actor_offset(frozen, actor_params, carry.features, carry.base)
+    offset = residual.explore(frozen.rl_config, k_noise, offset, std)
     obs = carry.env.obs
-    state = env.step(carry.env, action)
+    state = env.step(carry.env, compose(frozen, carry.base, offset))
     final = state.info["final_obs"]
-    final_features = encode(bc_config, frozen, final["wrist_rgb"], final["tactile"])
-    final_base, continued = base_actions(bc_config, rl_config, frozen, final_features, carry.ensemble)
+    final_features = encode(frozen, final["wrist_rgb"], final["tactile"])
+    final_base, continued = base_actions(frozen, final_features, carry.ensemble)
     transition = {
-        "obs": stored_obs(rl_config, bc_config, frozen, k_obs, obs["wrist_rgb"], obs["tactile"], _relevance(obs)),
-        "next_obs": stored_obs(rl_config, bc_config, frozen, k_next, final["wrist_rgb"], final["tactile"],
-                               _relevance(final)),
+        "obs": stored_obs(frozen, k_obs, obs["wrist_rgb"], obs["tactile"], _relevance(obs)),
+        "next_obs": stored_obs(frozen, k_next, final["wrist_rgb"], final["tactile"], _relevance(final)),
         "base": carry.base / frozen.action_scale, "next_base": final_base / frozen.action_scale,
         "offset": offset, "reward": state.reward, "terminated": state.info["terminated"], "done": state.done,
         "success": state.metrics["success"]}
     # Worlds that finished start a new episode: fresh ensemble, base action of the reset observation.
-    fresh_features = encode(bc_config, frozen, state.obs["wrist_rgb"], state.obs["tactile"])
-    fresh = _empty_ensembles(bc_config, env.num_worlds)
-    fresh_base, fresh = base_actions(bc_config, rl_config, frozen, fresh_features, fresh)
+    fresh_features, fresh_base, fresh = _fresh_start(frozen, state.obs, env.num_worlds)
 
     def pick(new, old):
         return jnp.where(state.done.reshape(state.done.shape + (1,) * (new.ndim - 1)), new, old)
@@ -103,14 +100,15 @@ def _relevance(obs: dict) -> jax.Array:
     return jnp.isin(obs["wrist_seg"], jnp.asarray([int(c) for c in RELEVANT_CLASSES]))
 
 
-def make_sample_fn(rl_config, bc_config, frozen, online: Replay, demos: Replay | None):
+def make_sample_fn(frozen: Frozen, online: Replay, demos: Replay | None):
     """sample_fn(key) -> an n-step feature batch; with demos, `demo_fraction` of it from the demos."""
+    rl_config = frozen.rl_config
 
     def from_replay(key, replay, size):
         k_sample, k_obs, k_next = jax.random.split(key, 3)
         batch = n_step_sample(replay, k_sample, size, rl_config.n_step, rl_config.discount)
-        return {"features": featurise(rl_config, bc_config, frozen, k_obs, batch["obs"]),
-                "next_features": featurise(rl_config, bc_config, frozen, k_next, batch["next_obs"]),
+        return {"features": featurise(frozen, k_obs, batch["obs"]),
+                "next_features": featurise(frozen, k_next, batch["next_obs"]),
                 **{k: batch[k] for k in ("base", "next_base", "offset", "return", "bootstrap")}}
 
     demo_size = int(round(rl_config.batch_size * rl_config.demo_fraction)) if demos is not None else 0
@@ -126,18 +124,20 @@ def make_sample_fn(rl_config, bc_config, frozen, online: Replay, demos: Replay |
     return sample_fn
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2), donate_argnums=(5, 6))
-def iteration(env, rl_config, bc_config, frozen, demos, carry, learner, transitions):
+@functools.partial(jax.jit, static_argnums=0, donate_argnums=(3, 4))
+def iteration(env, frozen: Frozen, demos: Replay | None, carry: Carry, learner, transitions):
     """One env step in every world, then `utd` critic updates and one actor update (after warm-up).
 
-    learner = (RLState, Replay). Returns (carry, learner, metrics)."""
+    learner = (RLState, Replay); `transitions` collected before this iteration. Returns (carry, learner,
+    metrics)."""
+    rl_config = frozen.rl_config
     rl_state, replay = learner
     rng, k_step = jax.random.split(rl_state.rng)
     std = residual.noise_std(rl_config, transitions)
-    carry, transition = interact(env, rl_config, bc_config, frozen, rl_state.actor, carry, k_step, std)
+    carry, transition = interact(env, frozen, rl_state.actor, carry, k_step, std)
     replay = replay_insert(replay, transition)
     rl_state = rl_state.replace(rng=rng)
-    sample_fn = make_sample_fn(rl_config, bc_config, frozen, replay, demos)
+    sample_fn = make_sample_fn(frozen, replay, demos)
     warm = transitions + env.num_worlds >= rl_config.warmup_steps
 
     def learn(state):
@@ -151,46 +151,46 @@ def iteration(env, rl_config, bc_config, frozen, demos, carry, learner, transiti
     return carry, (rl_state, replay), metrics
 
 
-def empty_replay(env, rl_config, bc_config, frozen, carry: Carry, capacity: int) -> Replay:
-    """A replay sized for `capacity` batched steps, shaped from one (discarded) interaction."""
-    example = jax.eval_shape(lambda c: interact(env, rl_config, bc_config, frozen, _zero_actor(rl_config, bc_config, frozen),
-                                                c, jax.random.PRNGKey(0), 0.0)[1], carry)
+def empty_replay(env, frozen: Frozen, carry: Carry, capacity: int) -> Replay:
+    """A replay sized for `capacity` batched steps, shaped from one (abstract) interaction."""
+    model = frozen.bc_config.model
+    actor = jax.eval_shape(lambda: residual.init(jax.random.PRNGKey(0), frozen.rl_config, model.feature_dim,
+                                                 model.action_dim).actor)
+    example = jax.eval_shape(lambda a, c: interact(env, frozen, a, c, jax.random.PRNGKey(0), 0.0)[1], actor, carry)
     return replay_init(jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), example), capacity)
 
 
-def _zero_actor(rl_config, bc_config, frozen):
-    feature_dim = bc_config.model.feature_dim
-    return residual.init(jax.random.PRNGKey(0), rl_config, feature_dim, bc_config.model.action_dim).actor
-
-
-def demo_replay(dataset: Dataset, rl_config, bc_config, frozen, env_config, rng) -> Replay:
+def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) -> Replay:
     """The demonstrations as one replay stream (RLPD's offline half): action t as the offset (base 0),
-    rewards recomputed as the env computes them from the recorded tool and goal positions."""
+    rewards recomputed as the env computes them (`spaces.reward_terms`, with `env_config`'s scales) from the
+    recorded tool and goal positions; the success bonus on an episode's last transition if it succeeded."""
     arrays, metadata = dataset.arrays, dataset.metadata
     episodes = np.asarray(arrays.episode)
-    privileged = [(e["privileged_tool_pos"], e["privileged_goal_pos"], bool(e["success"]))
-                  for e in iter_episodes(dataset.path, metadata)]
     rows, rewards, terminated, done, nxt = [], [], [], [], []
     start_row = 0
-    for index, (tool, goal, success) in enumerate(privileged):
+    for index, episode in enumerate(iter_episodes(dataset.path, metadata)):
         length = int((episodes == index).sum())
-        for t in range(length - 1):
-            distance = np.abs(tool[t + 1] - goal[t + 1]).sum()
-            last = t == length - 2
-            rows.append(start_row + t)
-            nxt.append(start_row + t + 1)
-            rewards.append(-env_config.dense_scale * distance + (env_config.success_bonus if last and success else 0.0))
-            terminated.append(last and success)
-            done.append(last)
+        steps = np.arange(length - 1)
+        last = steps == length - 2
+        success = last & bool(episode["success"])
+        terms = spaces.reward_terms(episode["privileged_tool_pos"][1:], episode["privileged_goal_pos"][1:], success,
+                                    env_config.success_bonus, env_config.dense_scale)
+        rows.append(start_row + steps)
+        nxt.append(start_row + steps + 1)
+        rewards.append(terms["reward_success"] + terms["reward_distance"])
+        terminated.append(success)
+        done.append(last)
         start_row += length
-    rows, nxt = np.asarray(rows), np.asarray(nxt)
+    rows, nxt = np.concatenate(rows), np.concatenate(nxt)
+    rewards, terminated, done = (np.concatenate(x) for x in (rewards, terminated, done))
     k_obs, k_next = jax.random.split(rng)
     wrist, tactile, relevance = (jnp.asarray(x) for x in (arrays.wrist_rgb, arrays.tactile, arrays.relevance))
     actions = jnp.asarray(arrays.action_chunks[:, 0])
     offset = jnp.clip(actions[rows] / frozen.offset_scale, -1.0, 1.0)
     zeros = jnp.zeros_like(offset)
-    data = {"obs": stored_obs(rl_config, bc_config, frozen, k_obs, wrist[rows], tactile[rows], relevance[rows]),
-            "next_obs": stored_obs(rl_config, bc_config, frozen, k_next, wrist[nxt], tactile[nxt], relevance[nxt]),
+    store = jax.jit(stored_obs)  # one compiled encoder pass, not an op-by-op one, over every demonstration step
+    data = {"obs": store(frozen, k_obs, wrist[rows], tactile[rows], relevance[rows]),
+            "next_obs": store(frozen, k_next, wrist[nxt], tactile[nxt], relevance[nxt]),
             "base": zeros, "next_base": zeros, "offset": offset, "reward": jnp.asarray(rewards, jnp.float32),
             "terminated": jnp.asarray(terminated), "done": jnp.asarray(done),
             "success": jnp.asarray(terminated, jnp.float32)}

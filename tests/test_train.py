@@ -1,0 +1,163 @@
+"""The training layer: one online RL iteration on a tiny env, the demonstrations' reward against the env's, a
+killed RL run that resumes, and a moved tree of runs that still evaluates and exports."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from types import SimpleNamespace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import EXPERT_HZ
+from test_data import synthetic_episode, synthetic_metadata
+from vital_jax.agents import bc, residual
+from vital_jax.data import DatasetWriter, load_dataset
+from vital_jax.data.sim import episode_from_rollout, sim_metadata
+from vital_jax.deploy import Policy
+from vital_jax.deploy.export import export_run
+from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
+from vital_jax.policy.load import load_policy
+from vital_jax.train import online, rl_env, train_bc, train_rl
+
+SIZE = 16
+
+
+def tiny_bc(method: str, action_dim: int, image_size: int) -> bc.BCConfig:
+    config = bc.bc_preset("cpu", method, action_dim)
+    model = dataclasses.replace(config.model, image_size=image_size, encoder_width=4, stage_sizes=(1, 1), hidden=16,
+                                layers=1, heads=2, transformer_width=16, chunk=4)
+    return dataclasses.replace(config, model=model, batch_size=4, iterations=2, log_every=1, checkpoint_every=2,
+                               eval_every=0)
+
+
+def tiny_rl(method: str = "vital", **changes) -> residual.RLConfig:
+    return dataclasses.replace(residual.rl_preset("cpu", method), num_worlds=2, warmup_steps=2, actor_warmup_steps=4,
+                               critic_hidden=(16, 16), actor_hidden=(16,), batch_size=8, utd=2, log_every=1,
+                               **changes)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A tree root/{data, bc, rl}: a tiny ViSk run on synthetic pick data, and a ViTaL run on it that was
+    killed after 3 of 4 iterations (its last checkpoint at 2) and resumed."""
+    root = tmp_path_factory.mktemp("runs") / "tree"
+    writer = DatasetWriter(root / "data", {**synthetic_metadata(), "control_hz": 6.0})
+    rng = np.random.default_rng(1)
+    for length in (9, 6):
+        writer.add(synthetic_episode(rng, length))
+    writer.close()
+    train_bc(tiny_bc("visk", 5, SIZE), "pick", root / "data", root / "bc", eval_settings=())
+    rl_config = tiny_rl(env_steps=8, checkpoint_every=2)
+    train_rl(rl_config, "pick", root / "bc", root / "rl", stop_after=3)
+    killed = [json.loads(line)["iteration"] for line in (root / "rl" / "metrics.jsonl").read_text().splitlines()]
+    learner = train_rl(rl_config, "pick", root / "bc", root / "rl")
+    return SimpleNamespace(root=root, killed=killed, learner=learner, rl_config=rl_config)
+
+
+def _frozen(run_dir):
+    """The Frozen base (with its configs) of the RL run at run_dir, and the EnvConfig it ran in."""
+    policy = load_policy(run_dir)
+    return policy.params[1], policy_env_config(policy)
+
+
+def test_one_iteration_stores_the_env_transition_and_learns(runs):
+    """One iteration in the run's own worlds (the same env object: its compiled iteration is reused)."""
+    frozen, config = _frozen(runs.root / "rl")
+    env = rl_env("pick", config, runs.rl_config.num_worlds)
+    carry = online.start(env, frozen, jax.random.PRNGKey(1))
+    model = frozen.bc_config.model
+    rl_state = residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim, model.action_dim)
+    learner = (rl_state, online.empty_replay(env, frozen, carry, capacity=4))
+    critic_before = jax.tree.map(np.asarray, rl_state.critic)
+    start = jax.device_get(carry)  # the iteration donates its carry
+    carry, learner, metrics = online.iteration(env, frozen, None, carry, learner, 0)
+    replay, after = jax.device_get(learner[1]), jax.device_get(carry.env)
+    assert int(replay.size) == 1
+    offset = replay.data["offset"][0]
+    assert np.all(np.abs(offset) <= 1.0) and np.any(offset != 0.0)  # a zero residual plus exploration noise
+    np.testing.assert_allclose(replay.data["base"][0], start.base / np.asarray(frozen.action_scale), rtol=1e-6)
+    np.testing.assert_array_equal(replay.data["reward"][0], after.reward)  # the transition is the env's step
+    np.testing.assert_array_equal(replay.data["done"][0], after.done)
+    # The world executed base + offset * offset_scale: its Cartesian target moved by that delta, turned from
+    # the heading frame into the world by the target's yaw (a closed form, not the env's code).
+    action = start.base + offset * np.asarray(frozen.offset_scale)
+    limit = np.array([config.max_speed] * 3 + [config.max_yaw_speed]) / config.control_hz
+    step = np.clip(action[:, :4], -limit, limit)
+    yaw = start.env.info["ee_target"][:, 3]
+    world = np.stack([np.cos(yaw) * step[:, 0] - np.sin(yaw) * step[:, 1],
+                      np.sin(yaw) * step[:, 0] + np.cos(yaw) * step[:, 1], step[:, 2], step[:, 3]], axis=1)
+    np.testing.assert_allclose(after.info["ee_target"] - start.env.info["ee_target"], world, atol=2e-7)
+    assert replay.data["obs"].shape == (4, env.num_worlds, frozen.rl_config.feature_copies, model.feature_dim)
+    assert float(metrics["reward"]) == pytest.approx(float(np.mean(after.reward)), rel=1e-6)
+    moved = jax.tree.map(lambda a, b: not np.array_equal(a, b), critic_before, jax.device_get(learner[0].critic))
+    assert all(jax.tree.leaves(moved)), "warm-up is 2 transitions: the critics learn in the first iteration"
+    assert int(learner[0].updates) == frozen.rl_config.utd
+
+
+def test_demo_reward_equals_the_env_reward(expert_runs, runs, tmp_path):
+    """RLPD's demonstration stream recomputes the reward from the recorded poses: it must be the reward the
+    env gave for the same steps (dense term every step, the success bonus on a successful episode's last)."""
+    run = expert_runs("pick")  # the run's frozen policy acts for pick
+    writer = DatasetWriter(tmp_path / "demos", sim_metadata(run.env, "in_domain"))
+    episodes = [e for e in run.episodes if e["length"] > 2][:2]
+    for episode in episodes:
+        writer.add(episode_from_rollout(episode, EXPERT_HZ))
+    writer.close()
+    frozen, _ = _frozen(runs.root / "rl")  # any frozen encoder will do: the rewards do not depend on it
+    dataset = load_dataset(tmp_path / "demos", chunk=1, image_size=frozen.bc_config.model.image_size)
+    replay = online.demo_replay(dataset, frozen, run.env.config, jax.random.PRNGKey(0))
+    env_rewards = np.concatenate([e["reward"][1:] for e in episodes])  # the step into obs t+1
+    np.testing.assert_allclose(np.asarray(replay.data["reward"][:, 0]), env_rewards, rtol=1e-5, atol=1e-5)
+    ends = np.cumsum([e["length"] - 1 for e in episodes]) - 1
+    assert list(np.flatnonzero(np.asarray(replay.data["done"][:, 0]))) == list(ends)
+    assert [bool(replay.data["terminated"][i, 0]) for i in ends] == [e["success"] for e in episodes]
+    assert any(e["success"] for e in episodes) and float(np.max(env_rewards)) > 5.0  # the bonus is in there
+
+
+def test_killed_rl_run_resumes_from_its_checkpoint(runs):
+    assert runs.killed == [1, 2, 3]
+    records = [json.loads(line) for line in (runs.root / "rl" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in records] == [1, 2, 3, 4]  # iteration 3 redone from the checkpoint at 2
+    assert int(runs.learner[0].updates) == 4 * runs.rl_config.utd
+    assert int(runs.learner[1].size) == 4
+    record = json.loads((runs.root / "rl" / "config.json").read_text())
+    assert (record["bc_run"], record["data"]) == ("../bc", "../data")  # relative: the tree can move
+    assert record["env"]["success_bonus"] == 10.0 and record["env"]["image_size"] == SIZE
+
+
+def test_a_moved_tree_of_runs_evaluates_and_exports(runs, tmp_path):
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(runs.root, moved)
+    hidden = runs.root.with_name("hidden")
+    runs.root.rename(hidden)  # nothing may still point at the old place
+    try:
+        check_moved_tree(runs, moved, tmp_path)
+    finally:
+        hidden.rename(runs.root)
+
+
+def check_moved_tree(runs, moved, tmp_path):
+    policy = load_policy(moved / "rl")
+    assert (policy.task, policy.method, policy.run_dir) == ("pick", "vital", (moved / "rl").resolve())
+    restored = jax.tree.map(np.asarray, runs.learner[0].actor)
+    assert all(jax.tree.leaves(jax.tree.map(np.array_equal, restored, jax.device_get(policy.actor_params))))
+    config = policy_env_config(policy)
+    assert (config.image_size, config.control_hz) == (SIZE, 6.0)
+    result = evaluate(eval_env(policy.task, "in_domain", config, 2), policy.act, policy.init, 2, seed=3,
+                      params=policy.params)
+    assert result["episodes"] == 2 and len(result["lengths"]) == 2
+    path = export_run(moved / "rl", tmp_path / "export")
+    exported = Policy.load(path.parent)
+    assert exported.spec["method"] == "vital" and exported.spec["source"]["run"] == str((moved / "rl").resolve())
+    observation = {"wrist_rgb": np.zeros((SIZE, SIZE, 3), np.uint8), "tactile": jnp.zeros(15)}
+    action, _ = jax.jit(policy.act)(policy.params, observation, policy.init(None))
+    exported.reset()
+    for offset in (-2.0, 1.0, 0.0, 2.0, -1.0):  # per-axis median 3 µT
+        exported.calibrate(np.full(15, 3.0 + offset, np.float32))
+    np.testing.assert_allclose(exported.act(observation["wrist_rgb"], np.full(15, 3.0, np.float32)),
+                               np.clip(np.asarray(action), exported.action_low, exported.action_high), atol=1e-6)

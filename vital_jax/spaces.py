@@ -1,0 +1,89 @@
+"""The robot's conventions, in one place and importable without the simulator.
+
+Everything that the simulator, the datasets, the importer, reaching and the deploy bridge must agree on:
+
+  * frames: actions are relative deltas in the end-effector *heading frame*, the base (world) frame turned
+    by the hand's yaw about the base z axis; `heading_to_world` / `world_to_heading` rotate between them;
+  * actions: names, units, which dims are relative, and the per-step limits at a control rate;
+  * touch: one AnySkin reads [Bx, By, Bz] x 5 chips = 15 values in µT; each episode's baseline is the
+    per-axis median of the first `BASELINE_READINGS` readings, taken with the skin free;
+  * reward: a success bonus plus a dense term, minus the L1 distance of the task's tool point to its goal.
+
+Functions take numpy or JAX arrays and answer in the same kind (jit- and vmap-able with JAX inputs).
+Units: metres, radians, seconds, µT.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+RELATIVE_ACTIONS = ("dx", "dy", "dz", "dyaw")  # the first four action dims, always relative, heading frame
+ACTION_NAMES = (*RELATIVE_ACTIONS, "gripper")
+ACTION_UNITS = ("m", "m", "m", "rad", "0 open .. 1 closed")
+GRIPPER_RANGE = (0.0, 1.0)  # the absolute gripper command: 0 open .. 1 closed
+
+TACTILE_CHIPS = 5
+TACTILE_AXES = 3
+TACTILE_DIM = TACTILE_AXES * TACTILE_CHIPS  # [Bx, By, Bz] of chip 0, then chip 1, ...
+TACTILE_UNITS = "uT, baseline-subtracted, [Bx, By, Bz] x 5 chips"
+BASELINE_READINGS = 5
+
+
+def _xp(*arrays):
+    """jax.numpy when any input is a JAX array (or tracer), numpy otherwise."""
+    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
+
+
+def heading_to_world(dx, dy, yaw):
+    """(x, y) in the base frame of a translation (dx, dy) given in the heading frame of a hand at `yaw` (rad)."""
+    xp = _xp(dx, dy, yaw)
+    cos, sin = xp.cos(yaw), xp.sin(yaw)
+    return cos * dx - sin * dy, sin * dx + cos * dy
+
+
+def world_to_heading(x, y, yaw):
+    """(dx, dy) in the heading frame of a hand at `yaw` (rad) of a base-frame translation (x, y)."""
+    xp = _xp(x, y, yaw)
+    cos, sin = xp.cos(yaw), xp.sin(yaw)
+    return cos * x + sin * y, -sin * x + cos * y
+
+
+def step_limits(max_speed: float, max_yaw_speed: float, control_hz: float) -> np.ndarray:
+    """float64 (4,): the largest |dx|, |dy|, |dz| (m) and |dyaw| (rad) one relative action may ask for at
+    `control_hz`, from the largest speeds (m/s per axis, rad/s)."""
+    if control_hz <= 0:
+        raise ValueError(f"control_hz must be positive, got {control_hz}")
+    return np.array([max_speed] * 3 + [max_yaw_speed], np.float64) / control_hz
+
+
+def action_bounds(max_speed: float, max_yaw_speed: float, control_hz: float, action_dim: int):
+    """(low, high) float64 (action_dim,): the per-step limits of the relative dims, then the gripper's range."""
+    if action_dim not in (len(RELATIVE_ACTIONS), len(ACTION_NAMES)):
+        raise ValueError(f"action_dim must be {len(RELATIVE_ACTIONS)} or {len(ACTION_NAMES)}, got {action_dim}")
+    step = step_limits(max_speed, max_yaw_speed, control_hz)
+    extra = action_dim - len(RELATIVE_ACTIONS)
+    return (np.concatenate([-step, [GRIPPER_RANGE[0]] * extra]), np.concatenate([step, [GRIPPER_RANGE[1]] * extra]))
+
+
+def action_spec(action_dim: int) -> dict:
+    """Names, units and relative flags of an action of `action_dim` (4: no gripper, 5: with), as datasets and
+    exports record them."""
+    if action_dim not in (len(RELATIVE_ACTIONS), len(ACTION_NAMES)):
+        raise ValueError(f"action_dim must be {len(RELATIVE_ACTIONS)} or {len(ACTION_NAMES)}, got {action_dim}")
+    return {"action_names": list(ACTION_NAMES[:action_dim]), "action_units": list(ACTION_UNITS[:action_dim]),
+            "action_relative": [True] * len(RELATIVE_ACTIONS) + [False] * (action_dim - len(RELATIVE_ACTIONS))}
+
+
+def tactile_baseline(readings):
+    """The per-axis median over the first axis of (BASELINE_READINGS, TACTILE_DIM) raw readings, µT."""
+    return _xp(readings).median(readings, axis=0)
+
+
+def reward_terms(tool_pos, goal_pos, success, success_bonus: float, dense_scale: float) -> dict:
+    """{"reward_success", "reward_distance"}: success_bonus * success and -dense_scale * |tool - goal|_1 (m)
+    over the last axis of tool_pos and goal_pos (..., 3). The reward is their sum."""
+    xp = _xp(tool_pos, goal_pos, success)
+    distance = xp.sum(xp.abs(tool_pos - goal_pos), axis=-1)
+    return {"reward_success": success_bonus * success, "reward_distance": -dense_scale * distance}

@@ -1,0 +1,109 @@
+"""The online RL loop on top of a BC run: ViTaL's residual n-step DDPG, or the RLPD baseline.
+
+RUN/config.json records the task, the BC run and the demonstrations (paths relative to the run), the
+resolved RLConfig and the EnvConfig the worlds ran in (reward scales included); RUN/stats.json is the BC
+run's; then RUN/metrics.jsonl and RUN/checkpoints/ (networks, optimisers, replay buffer, counters, rng).
+Running it again on the same directory resumes from the last checkpoint (the worlds start fresh episodes;
+the learner continues where it was).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from vital_jax import config as config_io
+from vital_jax.agents import bc, residual
+from vital_jax.data import load_dataset
+from vital_jax.envs import AutoReset, Batched, EnvConfig, EpisodeLimit, episode_steps, make_env
+from vital_jax.models import param_count
+from vital_jax.policy.residual import make_frozen
+from vital_jax.runs import Checkpointer, relative_path, resolve_path, start_run, truncate_metrics
+from vital_jax.train import online
+
+log = logging.getLogger(__name__)
+
+
+@functools.cache  # one env per configuration: a resumed or repeated run in the process reuses its compiled iteration
+def rl_env(task: str, config: EnvConfig, num_worlds: int, setting: str = "in_domain") -> AutoReset:
+    """The online worlds: `num_worlds` auto-resetting worlds of `task`, episodes of the task's length."""
+    env = make_env(task, config, num_worlds, setting)
+    return AutoReset(Batched(EpisodeLimit(env, episode_steps(env))))
+
+
+def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Path, data_dir: Path | None = None,
+             stop_after: int | None = None):
+    """Trains (or resumes) the run at `run_dir` on the BC run at `bc_dir`; returns (RLState, Replay).
+    `data_dir`: RLPD's demonstrations (default: the BC run's dataset). `stop_after` ends after that many
+    iterations without a final checkpoint (as a kill would)."""
+    bc_dir, run_dir = Path(bc_dir), Path(run_dir)
+    bc_config, bc_params, normaliser, bc_run = bc.load(bc_dir)
+    if bc_run["task"] != task:
+        raise ValueError(f"{bc_dir} is a BC run of {bc_run['task']!r}, not {task!r}")
+    data_dir = Path(data_dir) if data_dir is not None else resolve_path(bc_dir, bc_run["data"])
+    env_config = config_io.from_dict(EnvConfig, bc_run["env"])
+    record = {"task": task, "bc_run": relative_path(run_dir, bc_dir), "data": relative_path(run_dir, data_dir),
+              "rl": config_io.to_dict(rl_config), "env": config_io.to_dict(env_config)}
+    start_run(run_dir, record, ("rl", "bc_run"), bc_dir / "stats.json")
+    frozen = make_frozen(bc_config, rl_config, bc_params, normaliser)
+    env = rl_env(task, env_config, rl_config.num_worlds)
+    iterations = -(-rl_config.env_steps // rl_config.num_worlds)
+    k_init, k_start, k_demo = jax.random.split(jax.random.PRNGKey(rl_config.seed), 3)
+    carry = online.start(env, frozen, k_start)
+    model = bc_config.model
+    learner = (residual.init(k_init, rl_config, model.feature_dim, model.action_dim),
+               online.empty_replay(env, frozen, carry, iterations))
+    demos = None
+    if rl_config.demo_fraction > 0:
+        dataset = load_dataset(data_dir, chunk=1, image_size=model.image_size)
+        demos = online.demo_replay(dataset, frozen, env_config, k_demo)
+    checkpointer = Checkpointer(run_dir)
+    done_iterations = checkpointer.latest_step() or 0
+    if done_iterations:
+        learner = checkpointer.restore({"learner": learner})["learner"]
+        carry = online.start(env, frozen, jax.random.fold_in(k_start, done_iterations))
+        log.info("resumed at iteration %d", done_iterations)
+    log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step",
+             rl_config.method, rl_config.preset, param_count(learner[0].actor) / 1e6,
+             param_count(learner[0].critic) / 1e6, rl_config.num_worlds, iterations, rl_config.utd)
+    metrics_path = run_dir / "metrics.jsonl"
+    truncate_metrics(metrics_path, "iteration", done_iterations)
+    bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method)
+    window = {"reward": [], "episodes": 0.0, "successes": 0.0}
+    tick = time.perf_counter()
+    with metrics_path.open("a") as metrics_file:
+        for it in bar:
+            carry, learner, metrics = online.iteration(env, frozen, demos, carry, learner, it * rl_config.num_worlds)
+            metrics = jax.device_get(metrics)
+            window["reward"].append(float(metrics["reward"]))
+            window["episodes"] += float(metrics["episodes_done"])
+            window["successes"] += float(metrics["successes"])
+            done = it + 1
+            if done % rl_config.log_every == 0 or done == iterations:
+                elapsed = time.perf_counter() - tick
+                tick = time.perf_counter()
+                record = {"iteration": done, "env_steps": done * rl_config.num_worlds,
+                          "mean_reward": float(np.mean(window["reward"])), "episodes": window["episodes"],
+                          "success_rate": window["successes"] / max(window["episodes"], 1.0),
+                          "updates_per_s": rl_config.utd * len(window["reward"]) / elapsed,
+                          **{k: float(metrics[k]) for k in ("critic_loss", "actor_loss", "q", "noise_std")}}
+                if not np.isfinite(record["critic_loss"]):
+                    raise FloatingPointError(f"iteration {done}: the critic loss is {record['critic_loss']}")
+                metrics_file.write(json.dumps(record) + "\n")
+                metrics_file.flush()
+                bar.set_postfix(ret=f"{record['mean_reward']:.2f}", success=f"{record['success_rate']:.2f}",
+                                updates_per_s=f"{record['updates_per_s']:.0f}")
+                window = {"reward": [], "episodes": 0.0, "successes": 0.0}
+            if stop_after is not None and done - done_iterations >= stop_after:
+                break
+            if done % rl_config.checkpoint_every == 0 or done == iterations:
+                checkpointer.save(done, {"learner": learner, "actor": learner[0].actor})
+    checkpointer.close()
+    return learner
