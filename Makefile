@@ -4,7 +4,7 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install train baselines test bench show clean
+.PHONY: install train baselines test bench blind-push show clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -86,6 +86,10 @@ test: install
 
 bench: install
 	$(PY) experiments/bench_env.py --task $(TASK) --json $(RUN)/bench_env.json
+
+# Can a straight push seat a tool from off the hole's axis? (README, "Physics")
+blind-push: install
+	$(PY) experiments/blind_push.py --tasks usb plug key --json runs/blind_push.json --markdown runs/blind_push.md
 
 clean:
 	rm -rf .venv runs

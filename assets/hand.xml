@@ -3,7 +3,7 @@
      five compliant joints (normal and two shear slides, two tilt hinges): the pad's deflection is what the
      tactile model (vital_jax/envs/tactile.py) turns into magnetometer readings. Held tools are attached to
      the site "tool_mount" on the pad, so every force on a tool passes through the skin (the compliant grasp).
-     Armature on the skin joints keeps them stable at the 8.3 ms timestep (see the README, "Physics"). -->
+     Armature on the skin joints keeps them stable at the 4.2 ms timestep (see the README, "Physics"). -->
 <mujoco model="vital_hand">
   <compiler angle="radian" autolimits="true"/>
   <default>
@@ -41,10 +41,18 @@
           <joint name="skin_normal" class="skin" type="slide" axis="0 1 0" stiffness="3000" range="-0.0025 0.0025"/>
           <joint name="skin_shear_x" class="skin" type="slide" axis="1 0 0" stiffness="2500" range="-0.002 0.002"/>
           <joint name="skin_shear_z" class="skin" type="slide" axis="0 0 1" stiffness="2500" range="-0.002 0.002"/>
-          <joint name="skin_tilt_x" class="skin" type="hinge" axis="1 0 0" stiffness="0.8" damping="0.03"
+          <!-- The tool swinging towards or away from the fingers (about x) is resisted by the opposing finger:
+               a stiff hinge. Tilt about z, along the finger, stays soft so that a press near the pad's +x or
+               -x edge reads differently from one at its centre. -->
+          <joint name="skin_tilt_x" class="skin" type="hinge" axis="1 0 0" stiffness="8" damping="0.03"
                  armature="0.0002" range="-0.12 0.12"/>
           <joint name="skin_tilt_z" class="skin" type="hinge" axis="0 0 1" stiffness="0.8" damping="0.03"
                  armature="0.0002" range="-0.12 0.12"/>
+          <!-- A pinch grasp's softest rotation: the tool twists between the pads, about the pad normal. The
+               elastomer's torsional stiffness follows from its shear stiffness and the pad's area moment:
+               2500 N/m x (18^2 + 22^2) mm^2 / 12 = 0.17 N m/rad. -->
+          <joint name="skin_twist" class="skin" type="hinge" axis="0 1 0" stiffness="0.17" damping="0.03"
+                 armature="0.0002" range="-0.1 0.1"/>
           <geom name="skin_pad" type="box" size="0.009 0.0015 0.011" mass="0.005" material="skin_elastomer"/>
           <site name="tool_mount" pos="0 -0.0015 0" size="0.002"/>
         </body>
@@ -62,9 +70,11 @@
     <joint name="finger_mirror" joint1="right_finger" joint2="left_finger" polycoef="0 1 0 0 0"/>
   </equality>
   <actuator>
-    <position name="hand_x" joint="hand_x" kp="3000" kv="120" ctrlrange="-1 1"/>
-    <position name="hand_y" joint="hand_y" kp="3000" kv="120" ctrlrange="-1 1"/>
-    <position name="hand_z" joint="hand_z" kp="3000" kv="120" ctrlrange="-1 1"/>
+    <!-- A stiff position servo, like the arm's: 30 kN/m (a 5 N side load moves the hand 0.17 mm), critically
+         damped for the hand's ~1 kg with armature; the env's 1.2 mm lead limit caps a blocked press at 36 N. -->
+    <position name="hand_x" joint="hand_x" kp="30000" kv="350" ctrlrange="-1 1"/>
+    <position name="hand_y" joint="hand_y" kp="30000" kv="350" ctrlrange="-1 1"/>
+    <position name="hand_z" joint="hand_z" kp="30000" kv="350" ctrlrange="-1 1"/>
     <position name="hand_yaw" joint="hand_yaw" kp="20" kv="1.0" ctrlrange="-3.2 3.2"/>
     <position name="gripper" joint="left_finger" kp="300" kv="10" ctrlrange="0 0.03"/>
   </actuator>

@@ -2,9 +2,12 @@
      Units: metres, kilograms, seconds. The table top is the plane z = 0. -->
 <mujoco model="vital_scene">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.0083333333" integrator="implicitfast" cone="pyramidal" iterations="4"
-          ls_iterations="6" gravity="0 0 -9.81">
-    <flag eulerdamp="disable"/>
+  <!-- 240 Hz with contact time constants near the timestep (refsafe off): a tool pressed into a wall by the
+       controller's 36 N sinks about 0.1 mm, as rigid plastic and metal parts do, not the millimetre a 120 Hz
+       step with the default 20 ms time constant allows (README, "Physics"). -->
+  <option timestep="0.0041666667" integrator="implicitfast" cone="pyramidal" iterations="4"
+          ls_iterations="50" gravity="0 0 -9.81">
+    <flag eulerdamp="disable" refsafe="disable"/>
   </option>
   <visual>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45"/>

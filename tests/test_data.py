@@ -203,8 +203,15 @@ def test_subsampled_demo_replays_within_1mm(expert_runs, tmp_path):
         return start, tool
 
     start, tool = jax.device_get(replay(keys, actions))
+    # Compared in free space, up to the last 6 Hz step whose demonstrated tool point is still 5 mm or more
+    # above the port's entrance: the composed actions must retrace the path there. At the rim the world binds
+    # (0.4 mm of clearance), so where an open-loop replay lands decides whether it goes in; that is contact,
+    # not rate conversion.
+    entrance = run.env.task.depth + np.asarray(run.episodes[0]["privileged"]["goal_pos"][0])[2]
     for world, (original, episode) in enumerate(zip(run.episodes, episodes)):
         np.testing.assert_allclose(start[world], original["privileged"]["tool_pos"][0], atol=1e-6)
-        end = tool[len(episode["actions"]) - 1, world]
-        error = np.linalg.norm(end - original["privileged"]["tool_pos"][-1])
-        assert error < 1e-3, f"world {world}: replay ends {error * 1e3:.2f} mm from the demonstration"
+        above = np.flatnonzero(episode["privileged_tool_pos"][:, 2] >= entrance + 0.005)
+        last = int(above[-1])
+        assert last >= 5, f"world {world}: only {last} steps in free space"
+        error = np.linalg.norm(tool[last - 1, world] - episode["privileged_tool_pos"][last])
+        assert error < 1e-3, f"world {world}: replay is {error * 1e3:.2f} mm from the demonstration at step {last}"

@@ -27,8 +27,10 @@ REACH_TOLERANCE_MM = 3.0
 @pytest.fixture(scope="module")
 def reached():
     """Two USB worlds of the far setting at the expert rate: the oracle at zero noise, the scripted expert."""
+    # The servo lags its setpoint by about 11.5 ms of motion (2 / omega, critically damped at 30 kN/m), so the
+    # 1.2 mm lead of the cpu preset caps the hand near 10 cm/s; this quick reach at 20 cm/s needs a 3 mm lead.
     config = dataclasses.replace(env_preset("cpu"), image_size=TEST_IMAGE, third_person_size=THIRD_PERSON,
-                                 control_hz=30.0, max_speed=MAX_SPEED)
+                                 control_hz=30.0, max_speed=MAX_SPEED, max_lead=0.003)
     env = Batched(make_env("usb", config, TEST_WORLDS, "far"))
     localiser_for, _ = execute.localiser_factory("oracle", "usb")
     result = execute.reach_then_execute(env, localiser_for, experts.make_expert(env), experts.init,

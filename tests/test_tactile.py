@@ -14,7 +14,7 @@ from vital_jax.envs import tactile
 from vital_jax.spaces import TACTILE_DIM
 
 HAND_XML = Path(__file__).parents[1] / "assets" / "hand.xml"
-SKIN_JOINTS = ("skin_normal", "skin_shear_x", "skin_shear_z", "skin_tilt_x", "skin_tilt_z")
+SKIN_JOINTS = tactile.SKIN_JOINTS
 SETTLE_S = 1.5  # simulated seconds for a press to settle
 
 # Jitted once here: eager jax compiles every primitive separately, which is slower on a small machine.
@@ -22,7 +22,7 @@ field_fn = jax.jit(tactile.magnetic_field)
 pose_fn = jax.jit(tactile.skin_pose)
 read_fn = jax.jit(tactile.read)
 drift_fn = jax.jit(tactile.drift_step)
-REST_QPOS = np.zeros(5, np.float32)
+REST_QPOS = np.zeros(len(SKIN_JOINTS), np.float32)
 NO_DRIFT = np.zeros(TACTILE_DIM, np.float32)
 
 
@@ -38,7 +38,7 @@ def _model() -> mujoco.MjModel:
 
 def _skin_qpos_adr(model):
     adrs = [model.jnt_qposadr[model.joint(name).id] for name in SKIN_JOINTS]
-    assert adrs == list(range(adrs[0], adrs[0] + 5)), "skin joints must be contiguous in qpos"
+    assert adrs == list(range(adrs[0], adrs[0] + len(SKIN_JOINTS))), "skin joints must be contiguous in qpos"
     return adrs[0]
 
 
@@ -65,8 +65,9 @@ def _press(force: float, x_offset: float = 0.0) -> np.ndarray:
         mujoco.mj_step(model, data)
     adr = _skin_qpos_adr(model)
     dof = model.jnt_dofadr[model.joint(SKIN_JOINTS[0]).id]
-    assert np.abs(data.qvel[dof : dof + 5]).max() < 1e-6, "press did not settle"
-    return data.qpos[adr : adr + 5].copy()
+    n = len(SKIN_JOINTS)
+    assert np.abs(data.qvel[dof : dof + n]).max() < 1e-6, "press did not settle"
+    return data.qpos[adr : adr + n].copy()
 
 
 def _signal(skin_qpos) -> np.ndarray:
@@ -78,7 +79,7 @@ def _signal(skin_qpos) -> np.ndarray:
 def _random_skin_qpos(rng: np.random.Generator, n: int) -> np.ndarray:
     model = _model()
     ranges = np.array([model.jnt_range[model.joint(name).id] for name in SKIN_JOINTS])
-    return rng.uniform(ranges[:, 0], ranges[:, 1], size=(n, 5))
+    return rng.uniform(ranges[:, 0], ranges[:, 1], size=(n, len(SKIN_JOINTS)))
 
 
 # 1. No contact: baseline-subtracted readings are zero-mean noise.
@@ -119,7 +120,8 @@ def test_drift_is_a_random_walk_in_microtesla_per_sqrt_second():
     assert abs(steps.mean()) < 4 * expected / np.sqrt(steps.size)
     # Drift adds to the reading one for one.
     key = _keys(3)
-    q = np.array([5e-4, 0, 0, 0, 0], np.float32)
+    q = REST_QPOS.copy()
+    q[0] = 5e-4
     np.testing.assert_allclose(
         read_fn(key, q, drift0, config) - read_fn(key, q, NO_DRIFT, config),
         np.full(TACTILE_DIM, 3.0),
@@ -192,7 +194,7 @@ def test_skin_pose_matches_mujoco_kinematics():
     for skin_q in _random_skin_qpos(rng, 10):
         data.qpos[:] = rng.uniform(-0.3, 0.3, model.nq)  # the hand anywhere, rotated
         data.qpos[model.jnt_qposadr[model.joint("left_finger").id]] = rng.uniform(0, 0.03)
-        data.qpos[adr : adr + 5] = skin_q
+        data.qpos[adr : adr + len(SKIN_JOINTS)] = skin_q
         mujoco.mj_kinematics(model, data)
         rot_f = data.xmat[finger].reshape(3, 3)
         want_pos = rot_f.T @ (data.xpos[pad] - data.xpos[finger])
@@ -233,3 +235,33 @@ def test_jit_and_vmap_match_loops():
 
 if __name__ == "__main__":
     raise SystemExit(pytest.main([__file__, "-q"]))
+
+
+@functools.lru_cache(maxsize=None)
+def _push_at(force: tuple[float, float, float], point: tuple[float, float, float]) -> np.ndarray:
+    """Settled skin qpos under a force (N, pad frame) applied at a point (m, pad frame) rigidly attached to
+    the pad, such as the corner of a held tool's tip touching a rim."""
+    model = _model()
+    data = mujoco.MjData(model)
+    pad = model.body("skin_pad").id
+    mujoco.mj_forward(model, data)
+    for _ in range(int(round(SETTLE_S / model.opt.timestep))):
+        rot = data.xmat[pad].reshape(3, 3)
+        f = rot @ np.asarray(force)
+        data.xfrc_applied[pad, :3] = f
+        data.xfrc_applied[pad, 3:] = np.cross(data.xpos[pad] + rot @ np.asarray(point) - data.xipos[pad], f)
+        mujoco.mj_step(model, data)
+    adr, n = _skin_qpos_adr(model), len(SKIN_JOINTS)
+    return data.qpos[adr: adr + n].copy()
+
+
+def test_opposite_rim_contacts_are_told_apart():
+    """A held USB plug whose tip corner meets the rim on its +x or its -x side (3 N up, the tip 30 mm below
+    the pad centre) twists the pad one way or the other: the readings differ well above the noise, and
+    mirror each other (Bx flips, the +x and -x chips swap), as the physics of a reflected press must."""
+    perm = _mirror_chip_permutation(tactile.SKIN_GEOMETRY)
+    plus = _signal(_push_at((0.0, 0.0, 3.0), (0.006, -0.0055, -0.030))).reshape(5, 3)
+    minus = _signal(_push_at((0.0, 0.0, 3.0), (-0.006, -0.0055, -0.030))).reshape(5, 3)
+    assert np.abs(plus - minus).max() > 10 * tactile.TactileConfig().noise_std
+    flip = np.array([-1.0, 1.0, 1.0])
+    np.testing.assert_allclose(minus[perm], plus * flip, atol=0.5)

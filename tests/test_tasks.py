@@ -1,7 +1,8 @@
 """Every task: reset/step under jit and vmap, and success detection on scripted successes and failures.
 
-Success is checked on native MuJoCo kinematics (the task functions are jax.numpy and accept MjData arrays),
-with the hand placed so that the tool is exactly where the script says — independent of the experts.
+Success conditions (`Task.holds`) are checked on native MuJoCo kinematics (the task functions are jax.numpy
+and accept MjData arrays), with the hand placed so that the tool is exactly where the script says —
+independent of the experts; the hold timer through the env's own scoring of such states, one per step.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 
 from vital_jax.envs import TASKS, Batched, env_preset, make_env
-from vital_jax.envs.core import HAND_JOINTS
+from vital_jax.envs.core import HAND_JOINTS, State
 
 WORLDS = 2
 CONFIG = dataclasses.replace(env_preset("cpu"), image_size=32)
@@ -41,26 +42,27 @@ def test_reset_and_step_under_jit_and_vmap(task):
 
 
 def _placed(env, tool_point_offset, yaw=0.0, skin=None):
-    """MjData with the hand placed so that the task's tool point sits at target + offset (m)."""
+    """MjData with the hand at `yaw` and placed so that the task's tool point sits at its goal + offset (m)."""
     m = env.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(env._init_qpos)
     if skin is not None:
         d.qpos[[m.joint(j).qposadr[0] for j in ("hand/skin_tilt_x",)]] = skin
+    hand = [m.joint(j).qposadr[0] for j in HAND_JOINTS]
+    d.qpos[hand[3]] = yaw
     mujoco.mj_kinematics(m, d)
     target = np.asarray(env.task.world.target_pos)
     tool = np.asarray(env.task.privileged(m, d, target)["tool_pos"])
     goal = np.asarray(env.task.privileged(m, d, target)["goal_pos"])
-    hand = [m.joint(j).qposadr[0] for j in HAND_JOINTS]
     d.qpos[hand[:3]] += goal + np.asarray(tool_point_offset) - tool
-    d.qpos[hand[3]] = yaw
     mujoco.mj_kinematics(m, d)
     return d
 
 
-def _success(env, d, tool_vel=np.zeros(3)):
+def _holds(env, d, tool_vel=np.zeros(3)):
+    """The task's success condition in one state (success also needs it held for hold_seconds)."""
     privileged = env.task.privileged(env.mj_model, d, np.asarray(env.task.world.target_pos))
-    return bool(env.task.success(env.mj_model, d, {**privileged, "tool_vel": jnp.asarray(tool_vel)}, env.ctrl_dt))
+    return bool(env.task.holds(env.mj_model, d, {**privileged, "tool_vel": jnp.asarray(tool_vel)}, env.ctrl_dt))
 
 
 @pytest.fixture(scope="module")
@@ -69,18 +71,71 @@ def envs():
 
 
 @pytest.mark.parametrize("task", ["usb", "plug", "key"])
-def test_insertion_success_and_failures(envs, task):
+def test_insertion_seated_and_not(envs, task):
     env = envs[task]
-    assert _success(env, _placed(env, (0.0, 0.0, 0.0004)))  # home: every tip at its hole's bottom
-    assert not _success(env, _placed(env, (0.0, 0.0, 0.003)))  # 3 mm short of the bottom
-    assert not _success(env, _placed(env, (0.0015, 0.0, 0.0)))  # beside the hole
-    assert not _success(env, _placed(env, (0.0, 0.0, 0.0), skin=0.15))  # tilted past 0.1 rad in the fingers
+    assert env.task.seat_tolerance < 0.0009
+    assert _holds(env, _placed(env, (0.0, 0.0, 0.0)))  # home: every tip on its hole's floor
+    assert _holds(env, _placed(env, (0.0, 0.0, 0.0001)))  # the stiff contact's penetration, either way
+    assert _holds(env, _placed(env, (0.0, 0.0, -0.0001)))
+    assert _holds(env, _placed(env, (env.task.clearance, env.task.clearance, 0.0)))  # in a corner of the play
+    assert not _holds(env, _placed(env, (0.0, 0.0, 0.0009)))  # 0.9 mm short: where the old 1 mm check fired
+    assert not _holds(env, _placed(env, (0.0, 0.0, 0.0005)))  # half a millimetre short
+    assert not _holds(env, _placed(env, (0.0, 0.0, 0.003)))  # 3 mm short of the bottom
+    assert not _holds(env, _placed(env, (0.0015, 0.0, 0.0)))  # beside the hole
+    assert not _holds(env, _placed(env, (0.0, 0.0, 0.0), skin=0.15))  # tilted past 0.1 rad in the fingers
 
 
 def test_plug_needs_both_prongs(envs):
     """Yawed about its centre, the plug's mean tip is at the goal but each prong is 1.3 mm off its slot."""
     env = envs["plug"]
-    assert not _success(env, _placed(env, (0.0, 0.0, 0.0), yaw=0.2))
+    assert _holds(env, _placed(env, (0.0, 0.0, 0.0)))
+    assert not _holds(env, _placed(env, (0.0, 0.0, 0.0), yaw=0.2))
+
+
+def _score_info(env, d):
+    """The info entries `_score` reads, for a state built in MuJoCo C (no drift, zero baseline)."""
+    tool = env.task.privileged(env.mj_model, d, np.asarray(env.task.world.target_pos))["tool_pos"]
+    return {"target_pos": jnp.asarray(env.task.world.target_pos), "tool_pos": jnp.asarray(tool),
+            "tactile_drift": jnp.zeros(15), "tactile_baseline": jnp.zeros(15), "failed": jnp.array(False),
+            "held_steps": jnp.array(0, jnp.int32)}
+
+
+def _scored(env, states):
+    """Runs the env's `_score` over a sequence of MjData (one per control step); returns success per step."""
+    state = State(data=states[0], obs={}, reward=jnp.array(0.0), done=jnp.array(False), metrics={},
+                  info=_score_info(env, states[0]))
+    out = []
+    for d in states:
+        state = env._score(state.replace(data=d), jax.random.PRNGKey(0))
+        out.append(bool(state.metrics["success"]))
+        assert bool(state.done) == out[-1]  # success terminates the episode
+    return out
+
+
+def test_seated_must_be_held_for_hold_seconds(envs):
+    """Through the env's scoring: success once the tool has stayed seated for hold_seconds, not before; a
+    lift of 1 mm in between restarts the count."""
+    env = envs["usb"]
+    seated, short = _placed(env, (0.0, 0.0, 0.0)), _placed(env, (0.0, 0.0, 0.001))
+    n = env.task.hold_steps(env.ctrl_dt)
+    assert env.task.hold_seconds > 0 and (n - 1) * env.ctrl_dt >= env.task.hold_seconds > (n - 2) * env.ctrl_dt
+    assert _scored(env, [short] + [seated] * n) == [False] * n + [True]
+    assert _scored(env, [seated] * (n - 1) + [short] + [seated] * n) == [False] * (2 * n - 1) + [True]
+
+
+def test_pick_must_be_held_lifted(envs):
+    env = envs["pick"]
+    m = env.mj_model
+    d = {}
+    for lift in (0.051, 0.03):
+        d[lift] = mujoco.MjData(m)
+        d[lift].qpos[:] = np.asarray(env._init_qpos)
+        d[lift].qpos[m.joint("target/block").qposadr[0] + 2] += lift
+        mujoco.mj_kinematics(m, d[lift])
+    assert _holds(env, d[0.051]) and not _holds(env, d[0.03])
+    n = env.task.hold_steps(env.ctrl_dt)
+    assert n > 1 and (n - 1) * env.ctrl_dt >= env.task.hold_seconds
+    assert _scored(env, [d[0.03]] + [d[0.051]] * n) == [False] * n + [True]  # lifted and held, not flicked up
 
 
 def test_card_swipe_success_and_failures(envs):
@@ -91,10 +146,10 @@ def test_card_swipe_success_and_failures(envs):
     passing = (-0.0045, 0.0, 0.0)
     speed = np.array([0.04, 0.0, 0.0])
 
-    def at(offset, vel):
-        d = _placed(env, offset)
-        return _success(env, d, vel)
+    def at(offset, vel, yaw=0.0):
+        return _holds(env, _placed(env, offset, yaw), vel)
 
+    assert task.hold_steps(env.ctrl_dt) == 1  # the swipe is an event
     assert at(passing, speed)
     assert not at(passing, np.array([0.005, 0.0, 0.0]))  # too slow for the reader
     assert not at(passing, np.array([0.1, 0.0, 0.0]))  # too fast
@@ -103,15 +158,17 @@ def test_card_swipe_success_and_failures(envs):
     assert not at((passing[0] - 0.01, 0.0, 0.0), speed)  # the card's end has not passed the head yet
     assert not at((passing[0] + 0.03, 0.0, 0.0), speed)  # passed long ago (the crossing counts once)
     assert task.speed_window[0] < speed[0] < task.speed_window[1]
+    assert not at(passing, speed, yaw=np.pi)  # turned round: the same swipe with the stripe away from the head
+    assert at(passing, speed, yaw=0.05)  # the start's largest yaw still reads
 
 
-def test_pick_success_and_failure(envs):
-    env = envs["pick"]
+def test_card_stripe_faces_the_head_at_yaw_zero(envs):
+    """The assets agree with the facing check: at yaw 0 the stripe's geom is on the head's side of the card."""
+    env = envs["card"]
     m = env.mj_model
-    for lift, expected in ((0.051, True), (0.03, False)):
-        d = mujoco.MjData(m)
-        d.qpos[:] = np.asarray(env._init_qpos)
-        block = m.joint("target/block").qposadr[0]
-        d.qpos[block + 2] += lift
-        mujoco.mj_kinematics(m, d)
-        assert _success(env, d) == expected
+    d = _placed(env, (0.0, 0.0, 0.0))
+    stripe_side = d.geom_xpos[m.geom("tool/stripe").id] - d.xpos[m.body("tool/card").id]
+    head_side = d.geom_xpos[m.geom("target/head").id] - d.site_xpos[m.site("target/head").id]
+    assert stripe_side[1] * head_side[1] > 0 and abs(head_side[1]) > abs(head_side[0])
+    assert float(env.task.stripe_facing(m, d)) > 0.99
+    assert float(env.task.stripe_facing(m, _placed(env, (0.0, 0.0, 0.0), yaw=np.pi))) < -0.99

@@ -4,8 +4,9 @@ The world is pure and jit-able; batching, episode length and auto-reset are wrap
 A control step reads top to bottom like the robot:
 
   1. sanitise the action (non-finite values are zeroed and counted), clip it to the per-step maximum,
-  2. move the Cartesian target by the relative end-effector delta (EE frame: the hand's yaw),
-  3. track the target with the hand's position actuators over `substeps` physics steps,
+  2. turn the relative end-effector delta from the EE heading frame (the hand's yaw) into the world,
+  3. over `substeps` physics steps, move the Cartesian target by an equal share of it per step (never more
+     than `max_lead` ahead of the measured hand) and track it with the hand's position actuators,
   4. mark a world whose simulation diverged as failed (its last finite state is kept),
   5. read the AnySkin pad and render the wrist camera, compute reward and success.
 
@@ -38,7 +39,7 @@ from vital_jax.envs.tasks import Task
 from vital_jax.envs.world import HIDDEN, build_model, semantic_table
 
 HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
-SKIN_JOINTS = ("hand/skin_normal", "hand/skin_shear_x", "hand/skin_shear_z", "hand/skin_tilt_x", "hand/skin_tilt_z")
+SKIN_JOINTS = tuple(f"hand/{name}" for name in tactile.SKIN_JOINTS)
 FINGER_JOINTS = ("hand/left_finger", "hand/right_finger")
 
 
@@ -55,8 +56,11 @@ class EnvConfig:
       max_speed: largest end-effector speed an action may ask for, m/s per axis; the per-step maximum
         translation is max_speed / control_hz (`vital_jax.spaces.step_limits`).
       max_yaw_speed: largest yaw rate, rad/s.
-      max_lead: the Cartesian target never leads the measured hand by more than this, metres (anti-windup:
-        a blocked plug presses with at most kp * max_lead).
+      max_lead: the Cartesian target never leads the measured hand by more than this, metres (anti-windup,
+        checked at every physics step: a blocked tool presses with at most kp * max_lead = 30 kN/m x 1.2 mm
+        = 36 N, hand.xml's servo gain). The servo trails a moving setpoint by about 11.5 ms of its motion, so
+        the lead also caps the hand's speed near max_lead / 11.5 ms (10 cm/s at 1.2 mm, above max_speed).
+      max_yaw_lead: the same for the yaw, rad (kp 20 N m/rad x 0.12 rad = 2.4 N m).
       workspace_low, workspace_high: bounds of the target, world frame, metres.
       gripper_open, gripper_closed: finger joint targets, metres.
       success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
@@ -73,7 +77,8 @@ class EnvConfig:
     control_hz: float = 6.0
     max_speed: float = 0.06
     max_yaw_speed: float = 0.5
-    max_lead: float = 0.012
+    max_lead: float = 0.0012
+    max_yaw_lead: float = 0.12
     workspace_low: tuple[float, float, float] = (-0.45, -0.45, 0.085)
     workspace_high: tuple[float, float, float] = (0.45, 0.45, 0.45)
     gripper_open: float = 0.03
@@ -102,7 +107,8 @@ class State:
     `obs` holds tactile float32 (15,), privileged (a dict of float32 poses, never given to policies by
     default) and, once rendered by the batch, wrist_rgb uint8 (H, W, 3), wrist_seg int32 (H, W) and
     wrist_depth float32 (H, W). info holds terminated / truncated / failed flags, the Cartesian target,
-    the tactile baseline and drift, the step count and the world's rng."""
+    the tactile baseline and drift, the step count, `held_steps` (how many control steps in a row have ended
+    with the task's success condition holding: the hold timer) and the world's rng."""
 
     data: mjx.Data
     obs: dict[str, Any]
@@ -250,7 +256,7 @@ class VisuotactileEnv:
         tool_pos = self.task.privileged(self.mj_model, data, target)["tool_pos"]
         info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tool_pos": tool_pos,
                 "tactile_baseline": tactile.baseline(readings), "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
-                "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32)}
+                "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32), "held_steps": jnp.array(0, jnp.int32)}
         metrics = {"success": jnp.array(0.0), "reward_success": jnp.array(0.0), "reward_distance": jnp.array(0.0),
                    "bad_actions": jnp.array(0.0), "diverged": jnp.array(0.0)}
         state = State(data=data, obs={}, reward=jnp.array(0.0), done=jnp.array(False), metrics=metrics, info=info)
@@ -266,12 +272,21 @@ class VisuotactileEnv:
         action = jnp.where(bad, 0.0, action)
         max_step = jnp.asarray(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz), jnp.float32)
         delta = jnp.clip(action[:4], -max_step, max_step)
-        ee_target = self._move_target(state.info["ee_target"], state.data, delta)
-        ctrl = state.data.ctrl.at[:4].set(self._joint_targets(ee_target))
+        target = state.info["ee_target"]
+        world_delta = jnp.array([*spaces.heading_to_world(delta[0], delta[1], target[3]), delta[2], delta[3]])
+        ctrl = state.data.ctrl
         if self.task.gripper_action:
             ctrl = ctrl.at[4].set(self._gripper_target(jnp.clip(action[4], 0.0, 1.0)))
-        data = state.data.replace(ctrl=ctrl)
-        data = jax.lax.fori_loop(0, self.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+
+        def substep(_, carry):
+            # As a Cartesian controller interpolates its setpoint: the target moves by an equal share of the
+            # delta each physics step, never leading the measured hand by more than the lead (anti-windup).
+            data, target = carry
+            target = self._move_target(target, data, world_delta / self.substeps)
+            data = data.replace(ctrl=data.ctrl.at[:4].set(self._joint_targets(target)))
+            return mjx.step(self.mjx_model, data), target
+
+        data, ee_target = jax.lax.fori_loop(0, self.substeps, substep, (state.data.replace(ctrl=ctrl), target))
         diverged = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.abs(data.qvel) < c.max_qvel))
         data = data.where(diverged, state.data)
         rng, k_drift, k_obs = jax.random.split(state.info["rng"], 3)
@@ -327,12 +342,12 @@ class VisuotactileEnv:
         """Measured EE pose (x, y, z in m, yaw in rad), world frame."""
         return jnp.concatenate([data.site_xpos[self._ee_site], data.qpos[self._hand_qadr[3:]]])
 
-    def _move_target(self, ee_target: jax.Array, data: mjx.Data, delta: jax.Array) -> jax.Array:
-        """Moves the Cartesian target by a heading-frame delta, keeping it within max_lead of the hand."""
+    def _move_target(self, ee_target: jax.Array, data: mjx.Data, world_delta: jax.Array) -> jax.Array:
+        """Moves the Cartesian target (x, y, z, yaw; world frame) by `world_delta`, keeping it within the
+        leads of the measured hand and inside the workspace."""
         c = self.config
-        world_delta = jnp.array([*spaces.heading_to_world(delta[0], delta[1], ee_target[3]), delta[2], delta[3]])
         measured = self.ee_pose(data)
-        lead = jnp.array([c.max_lead] * 3 + [c.max_lead * 10.0])  # 12 mm, and 0.12 rad for yaw
+        lead = jnp.array([c.max_lead] * 3 + [c.max_yaw_lead])
         target = jnp.clip(ee_target + world_delta, measured - lead, measured + lead)
         low = jnp.concatenate([jnp.asarray(c.workspace_low), jnp.array([-jnp.pi])])
         high = jnp.concatenate([jnp.asarray(c.workspace_high), jnp.array([jnp.pi])])
@@ -347,13 +362,17 @@ class VisuotactileEnv:
         privileged = {**privileged, "ee_pose": self.ee_pose(data)}
         tool_vel = (privileged["tool_pos"] - state.info["tool_pos"]) / self.ctrl_dt
         privileged = {**privileged, "tool_vel": tool_vel}
-        success = self.task.success(self.mj_model, data, privileged, self.ctrl_dt)
+        # Success: the task's condition (seated, swiped, lifted) has held at the end of hold_steps control steps
+        # in a row, i.e. for at least the task's hold_seconds; info["held_steps"] counts the run.
+        holds = self.task.holds(self.mj_model, data, privileged, self.ctrl_dt)
+        held_steps = jnp.where(holds, state.info["held_steps"] + 1, 0).astype(jnp.int32)
+        success = held_steps >= self.task.hold_steps(self.ctrl_dt)
         reward = spaces.reward_terms(privileged["tool_pos"], privileged["goal_pos"], success, c.success_bonus,
                                      c.dense_scale)
         obs = {**state.obs, "tactile": (raw - state.info["tactile_baseline"]).astype(jnp.float32),
                "privileged": jax.tree.map(lambda x: x.astype(jnp.float32), privileged)}
         terminated = success | state.info["failed"]
-        info = {**state.info, "terminated": terminated, "tool_pos": privileged["tool_pos"]}
+        info = {**state.info, "terminated": terminated, "tool_pos": privileged["tool_pos"], "held_steps": held_steps}
         metrics = {**state.metrics, "success": success.astype(jnp.float32), **reward}
         return state.replace(obs=obs, reward=reward["reward_success"] + reward["reward_distance"], done=terminated,
                              info=info, metrics=metrics)

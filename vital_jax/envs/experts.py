@@ -81,7 +81,9 @@ def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: Exper
 
 def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     """Aligns the tool over the hole by eye, descends, and, when the skin feels the rim, stops pushing and
-    slides the tool sideways until it drops in; then pushes it home (USB, plug, key)."""
+    slides the tool sideways until it drops in; then pushes it home and keeps pressing (3 mm past the floor,
+    hesitations included: the target stays ahead of the blocked hand) through the task's hold (USB, plug,
+    key)."""
     step = _max_step(env)
     feel = 5.0 * env.config.tactile.noise_std  # µT: a touch the operator notices
     depth = env.task.depth

@@ -1,7 +1,7 @@
 """A physical model of the AnySkin magnetic tactile pad on the left finger (assets/hand.xml).
 
 AnySkin is an elastomer loaded with magnetised particles over a board of magnetometers. Here the
-elastomer is the rigid body ``skin_pad`` on five compliant joints; its magnetisation is a grid of point
+elastomer is the rigid body ``skin_pad`` on six compliant joints; its magnetisation is a grid of point
 dipoles that moves with the pad, and the magnetometer chips are fixed to the finger. Pressing the pad
 brings the dipoles towards the chips and changes the field they read.
 
@@ -10,9 +10,10 @@ Frames and units (SI unless stated; fields in microtesla, µT):
     inner face looks along -y), x runs across the finger, z along it.
   * pad frame: the ``skin_pad`` body frame, at ``SkinGeometry.pad_rest_pos`` in the finger frame when all
     skin joints are zero; it moves with the elastomer.
-  * skin_qpos, shape (5,): the skin joints in hand.xml's qpos order
-    ``[skin_normal, skin_shear_x, skin_shear_z, skin_tilt_x, skin_tilt_z]`` (m, m, m, rad, rad);
-    skin_normal > 0 is compression (pad pushed along +y, towards the chips).
+  * skin_qpos, shape (6,): the skin joints `SKIN_JOINTS` in hand.xml's qpos order
+    ``[skin_normal, skin_shear_x, skin_shear_z, skin_tilt_x, skin_tilt_z, skin_twist]`` (m, m, m, rad, rad,
+    rad); skin_normal > 0 is compression (pad pushed along +y, towards the chips); skin_twist turns the pad
+    about its normal (y), the softest rotation of a pinch grasp, which tells a touch at +x from one at -x.
   * readings, shape (15,): ``[Bx, By, Bz]`` of chip 0, then chip 1, ... (the order the anyskin library
     reports), chips ordered ``[centre, +x, -x, +z, -z]`` (see ``SkinGeometry.chip_positions``). Each
     chip's sensing axes are the finger frame's x, y, z.
@@ -34,6 +35,7 @@ from vital_jax.spaces import TACTILE_CHIPS, TACTILE_DIM
 MU0_OVER_4PI = 1e-7  # vacuum permeability / 4 pi, T m / A
 TESLA_TO_MICROTESLA = 1e6
 CHIP_NAMES = ("centre", "+x", "-x", "+z", "-z")
+SKIN_JOINTS = ("skin_normal", "skin_shear_x", "skin_shear_z", "skin_tilt_x", "skin_tilt_z", "skin_twist")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,6 +120,12 @@ def _rot_x(a: jax.Array) -> jax.Array:
     return jnp.array([[one, zero, zero], [zero, c, -s], [zero, s, c]])
 
 
+def _rot_y(a: jax.Array) -> jax.Array:
+    c, s = jnp.cos(a), jnp.sin(a)
+    one, zero = jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.array([[c, zero, s], [zero, one, zero], [-s, zero, c]])
+
+
 def _rot_z(a: jax.Array) -> jax.Array:
     c, s = jnp.cos(a), jnp.sin(a)
     one, zero = jnp.ones_like(a), jnp.zeros_like(a)
@@ -126,10 +134,10 @@ def _rot_z(a: jax.Array) -> jax.Array:
 
 def _skin_displacement(skin_qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Translation (3,) and rotation (3, 3) of the pad frame relative to its rest pose."""
-    normal, shear_x, shear_z, tilt_x, tilt_z = jnp.asarray(skin_qpos, jnp.float32)
+    normal, shear_x, shear_z, tilt_x, tilt_z, twist = jnp.asarray(skin_qpos, jnp.float32)
     # MuJoCo applies a body's joints in order: the slides translate along the (still unrotated) axes,
     # then each hinge post-multiplies the orientation; the hinges are anchored at the body origin.
-    return jnp.stack([shear_x, normal, shear_z]), _rot_x(tilt_x) @ _rot_z(tilt_z)
+    return jnp.stack([shear_x, normal, shear_z]), _rot_x(tilt_x) @ _rot_z(tilt_z) @ _rot_y(twist)
 
 
 def skin_pose(
@@ -138,7 +146,7 @@ def skin_pose(
     """Pose of the elastomer (the skin_pad body) in the finger frame.
 
     Args:
-      skin_qpos: (5,) skin joints ``[normal, shear_x, shear_z, tilt_x, tilt_z]`` (m, m, m, rad, rad).
+      skin_qpos: (6,) skin joints ``[normal, shear_x, shear_z, tilt_x, tilt_z, twist]`` (m, m, m, rad, rad, rad).
     Returns:
       position (3,) of the pad origin in the finger frame (m), and rotation (3, 3) taking pad-frame
       vectors to the finger frame; equal to MuJoCo's xpos/xmat of skin_pad relative to left_finger.

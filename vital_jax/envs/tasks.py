@@ -1,17 +1,21 @@
 """The tasks: what is in each world, where the hand starts, what success is.
 
-A task is a small frozen object: its `WorldSpec`, its start region, and two pure functions of the MJX data —
-`privileged` (object and goal poses, for experts, rewards and critics) and `success`. Everything else
-(control, cameras, tactile, reward shape) is shared by all tasks in `core.VisuotactileEnv`.
+A task is a small frozen object: its `WorldSpec`, its start region, two pure functions of the MJX data —
+`privileged` (object and goal poses, for experts, rewards and critics) and `holds` (the success condition
+holds in this state) — and `hold_seconds`, how long the condition must hold without a break to count as a
+success. The env keeps that timer (`info["held_steps"]`); everything else (control, cameras, tactile, reward
+shape) is shared by all tasks in `core.VisuotactileEnv`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 
 from vital_jax.envs.world import WorldSpec
 
@@ -38,6 +42,7 @@ class Task:
       gripper_action: whether the action has a gripper command (5 values instead of 4).
       gripper_start: the initial gripper command, 0 = open, 1 = closed on the held tool.
       grip_width: thickness of the held tool between the pads, m (0: none held).
+      hold_seconds: success needs `holds` true without a break for at least this long, s (0: in one state).
     """
 
     name: str
@@ -51,6 +56,7 @@ class Task:
     gripper_action: bool = False
     gripper_start: float = 1.0
     grip_width: float = 0.0
+    hold_seconds: float = 0.0
 
     def privileged(self, model: mujoco.MjModel, data, target_pos: jax.Array) -> dict[str, jax.Array]:
         """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres.
@@ -58,36 +64,64 @@ class Task:
         `target_pos` is where the reset put the target's frame."""
         raise NotImplementedError
 
-    def success(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array], dt: float) -> jax.Array:
-        """Returns a bool scalar: the task is solved in this state. privileged also holds `tool_vel`, the tool
-        point's velocity (m/s) over the last control step of `dt` seconds."""
+    def holds(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array], dt: float) -> jax.Array:
+        """Returns a bool scalar: the success condition holds in this state (seated, swiped, lifted).
+        privileged also holds `tool_vel`, the tool point's velocity (m/s) over the last control step of `dt`
+        seconds. Success is this holding for `hold_steps(dt)` control steps in a row (the env counts)."""
         raise NotImplementedError
+
+    def hold_steps(self, dt: float) -> int:
+        """Returns how many consecutive control states (`dt` s apart) must hold for a success: enough that
+        the first and the last are at least `hold_seconds` apart (1 when hold_seconds is 0)."""
+        return 1 + math.ceil(self.hold_seconds / dt - 1e-6)
 
 
 @dataclasses.dataclass(frozen=True)
 class Insertion(Task):
     """Insert a held tool whose tips must all reach the bottoms of their holes (USB, plug, key).
 
-    Success: every tip within `depth_tolerance` of its hole's bottom and the tool's tilt under `max_tilt`.
-    The tool point is the mean of the tips; its goal the mean of the bottoms.
+    Holds (seated): every tip is home — no more than `seat_tolerance` above its hole's floor, along the
+    hole's axis (the bottom site's z), and inside the hole's free play laterally (within sqrt(2) x clearance,
+    the corner of the play, plus `seat_tolerance`) — and the tool's tilt is under `max_tilt`. Success: seated
+    for `hold_seconds` without a break. The tool point is the mean of the tips; its goal the mean of the
+    bottoms.
+
+    Why 0.3 mm: each tip site is the centre of the tool's end face and each bottom site lies on the hole's
+    floor, so a tool resting on the floor has a gap of minus the contact penetration (under 0.1 mm with stiff
+    contacts) plus what a tilt inside the play lifts the face's centre (the key's 4 mm half blade at the
+    0.03 rad its keyway allows: 0.12 mm). 0.3 mm accepts that and nothing resting on anything else: 1 mm
+    short is a tool stopped on a corner or jammed on a wall, not home. Penetration past the floor is accepted
+    (a contact pressed hard is still home).
+
+    Why 0.4 s: a tool slammed in reaches the floor and rebounds, and the skin pad that carries it rings at
+    about 15 Hz (67 ms a period); holding for several of those periods means the tool stayed home under the
+    push, as a person holds a plug for a moment before letting go, while costing little of the 10 s episode.
 
     Attributes:
       tips: (tool site, bottom site) per tip.
       tool_body: the held tool's body.
       depth: depth of the holes, m (the experts hover above the entrance at bottom + depth).
       clearance: lateral clearance per side, m.
+      seat_tolerance: the largest gap (m) between a seated tip and its hole's floor.
+      max_tilt: the largest tilt (rad) of a seated tool from the vertical.
     """
 
     tips: tuple[tuple[str, str], ...] = ()
     tool_body: str = ""
     depth: float = 0.0
     clearance: float = 0.0
-    depth_tolerance: float = 0.001
+    seat_tolerance: float = 0.0003
     max_tilt: float = 0.1
+    hold_seconds: float = 0.4
 
-    def privileged(self, model, data, target_pos):
+    def _tips_and_bottoms(self, model, data) -> tuple[jax.Array, jax.Array]:
+        """(n, 3) tip positions and (n, 3) bottom positions, world frame, m."""
         tips = jnp.stack([data.site_xpos[model.site(tip).id] for tip, _ in self.tips])
         bottoms = jnp.stack([data.site_xpos[model.site(bottom).id] for _, bottom in self.tips])
+        return tips, bottoms
+
+    def privileged(self, model, data, target_pos):
+        tips, bottoms = self._tips_and_bottoms(model, data)
         return {
             "tool_pos": tips.mean(axis=0),
             "tool_quat": data.xquat[model.body(self.tool_body).id],
@@ -96,26 +130,41 @@ class Insertion(Task):
             "tip_errors": jnp.linalg.norm(tips - bottoms, axis=1),
         }
 
-    def success(self, model, data, privileged, dt):
-        deep = jnp.all(privileged["tip_errors"] < self.depth_tolerance)
-        return deep & (_tilt(data.xmat[model.body(self.tool_body).id]) < self.max_tilt)
+    def holds(self, model, data, privileged, dt):
+        tips, bottoms = self._tips_and_bottoms(model, data)
+        axes = jnp.stack([jnp.reshape(data.site_xmat[model.site(b).id], (3, 3))[:, 2] for _, b in self.tips])
+        offsets = tips - bottoms
+        gaps = jnp.sum(offsets * axes, axis=1)  # above the floor, along the hole's axis
+        lateral = jnp.linalg.norm(offsets - gaps[:, None] * axes, axis=1)
+        in_play = lateral < math.sqrt(2) * self.clearance + self.seat_tolerance
+        home = jnp.all((gaps < self.seat_tolerance) & in_play)
+        return home & (_tilt(data.xmat[model.body(self.tool_body).id]) < self.max_tilt)
 
 
 @dataclasses.dataclass(frozen=True)
 class CardSwipe(Task):
     """Swipe a held card through a reader's slot.
 
-    Success: during one control step the card's trailing end passes the read head (the card centre crosses
-    head x + half the card length, so the whole stripe has passed), with the stripe inside the read zone
-    (`read_zone` above the slot floor, and within the slot's width) and the card moving along the slot at a
-    speed inside `speed_window` (m/s): too slow or too fast and the reader misses the stripe. The tool point
-    is the stripe's centre; its goal is that point just past the head at mid read zone.
+    Holds (an event, so `hold_seconds` is 0): during one control step the card's trailing end passes the
+    read head (the card centre crosses head x + half the card length, so the whole stripe has passed), with
+    the stripe inside the read zone (`read_zone` above the slot floor, and within the slot's width), facing
+    the head, and the card moving along the slot at a speed inside `speed_window` (m/s): too slow or too fast
+    and the reader misses the stripe. Facing: the outward normal of the card's stripe face (card.xml: the
+    card's thin axis, on the stripe's side) and the direction from the slot's centre line to the head (the
+    head sits in one slot wall, card_reader.xml) have a cosine of at least `min_facing_cos`; a card turned
+    the other way round passes with its plain face on the head and reads nothing. The tool point is the
+    stripe's centre; its goal is that point just past the head at mid read zone.
+
+    Why 0.9 (26 degrees): in the 1.5 mm slot the card lies within a degree of the walls, and the skin's tilt
+    (at most 0.12 rad) and the yaw keep a card facing the head above 0.98; a card facing away is near -1.
+    The threshold only has to tell the two apart.
     """
 
     half_length: float = 0.0428
     read_zone: tuple[float, float] = (0.004, 0.011)
     speed_window: tuple[float, float] = (0.015, 0.065)
     slot_half_width: float = 0.00075
+    min_facing_cos: float = 0.9
 
     def privileged(self, model, data, target_pos):
         head = data.site_xpos[model.site("target/head").id]
@@ -128,7 +177,16 @@ class CardSwipe(Task):
             "target_pos": target_pos,
         }
 
-    def success(self, model, data, privileged, dt):
+    def stripe_facing(self, model, data) -> jax.Array:
+        """Returns the cosine between the stripe face's outward normal and the direction to the head."""
+        card, stripe = model.geom("tool/card"), model.geom("tool/stripe")
+        axis = int(np.argmin(card.size))  # the card's thickness
+        normal = np.sign(stripe.pos[axis] - card.pos[axis]) * np.eye(3)[axis]  # card body frame
+        face = jnp.reshape(data.xmat[model.body("tool/card").id], (3, 3)) @ normal
+        head_side = data.geom_xpos[model.geom("target/head").id] - data.site_xpos[model.site("target/head").id]
+        return face @ head_side / jnp.linalg.norm(head_side)
+
+    def holds(self, model, data, privileged, dt):
         stripe, vel = privileged["tool_pos"], privileged["tool_vel"]
         head = data.site_xpos[model.site("target/head").id]
         floor_z = data.site_xpos[model.site("target/slot_floor").id][2]
@@ -137,17 +195,22 @@ class CardSwipe(Task):
         in_zone = ((stripe[2] - floor_z >= self.read_zone[0]) & (stripe[2] - floor_z <= self.read_zone[1])
                    & (jnp.abs(stripe[1] - head[1]) < self.slot_half_width))
         speed_ok = (vel[0] >= self.speed_window[0]) & (vel[0] <= self.speed_window[1])
-        return passed_now & in_zone & speed_ok
+        facing = self.stripe_facing(model, data) >= self.min_facing_cos
+        return passed_now & in_zone & speed_ok & facing
 
 
 @dataclasses.dataclass(frozen=True)
 class PickBlock(Task):
     """Grasp a 4 cm block and lift it `lift_height` off the table (the easy control task).
 
-    The tool point is the block's centre; its goal is `lift_height` above the block's start.
+    Holds: the block's centre is at least `lift_height` above its start. Success: held there for
+    `hold_seconds` (0.3 s): a block knocked or flicked up past the height falls back below it in well under
+    that (a block thrown 1 cm past it is back in 0.09 s), so only a carried block counts. The tool point is
+    the block's centre; its goal is `lift_height` above the block's start.
     """
 
     lift_height: float = 0.05
+    hold_seconds: float = 0.3
 
     def privileged(self, model, data, target_pos):
         block = model.body("target/block").id
@@ -159,12 +222,22 @@ class PickBlock(Task):
             "target_pos": target_pos,
         }
 
-    def success(self, model, data, privileged, dt):
+    def holds(self, model, data, privileged, dt):
         return privileged["tool_pos"][2] >= privileged["goal_pos"][2]
 
 
 def _pairs(tool_geoms, target_geoms):
     return tuple((f"tool/{a}", f"target/{b}") for a in tool_geoms for b in target_geoms)
+
+
+FINGERS = ("hand/left_finger", "hand/right_finger")
+
+
+def _housing_pairs(tool_geoms, housing_geoms):
+    """Every body that can touch has a contact: the held tool's parts against the target's housing (its top
+    faces) and the table, and the fingers against the housing."""
+    return (_pairs(tool_geoms, housing_geoms) + tuple((f"tool/{a}", "green_mat") for a in tool_geoms)
+            + tuple((finger, f"target/{b}") for finger in FINGERS for b in housing_geoms))
 
 
 PICK_PAIRS = (("hand/skin_pad", "target/block"), ("hand/right_pad", "target/block"), ("target/block", "green_mat"),
@@ -177,13 +250,17 @@ def _build(name: str) -> Task:
     local = {"start_half_extent": (0.03, 0.03, 0.0)}  # the paper's 6 cm x 6 cm region, 10 cm above
     if name == "usb":
         walls = ("wall_xp", "wall_xn", "wall_yp", "wall_yn", "hub_base")
-        world = WorldSpec(target_file="usb_port.xml", tool_file="usb_plug.xml", pairs=_pairs(("metal",), walls))
+        world = WorldSpec(target_file="usb_port.xml", tool_file="usb_plug.xml",
+                          pairs=_pairs(("metal",), walls) + _housing_pairs(("plastic",), walls[:4])
+                          + (("tool/metal", "green_mat"),))
         return Insertion(name=name, world=world, target_body="target/port", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.025 + 0.10), grip_width=0.008, tips=(("tool/tip", "target/port_bottom"),),
                          tool_body="tool/plug", depth=0.012, clearance=0.0004, episode_seconds=10.0, **local)
     if name == "plug":
         around = ("base", "centre", "side_{0}_yp", "side_{0}_yn", "outer_{0}")
         pairs = tuple(p for prong in "ab" for p in _pairs((f"prong_{prong}",), (g.format(prong) for g in around)))
+        housing = ("centre", "outer_a", "outer_b")
+        pairs += _housing_pairs(("body",), housing) + (("tool/prong_a", "green_mat"), ("tool/prong_b", "green_mat"))
         world = WorldSpec(target_file="power_socket.xml", tool_file="power_plug.xml", pairs=pairs)
         return Insertion(name=name, world=world, target_body="target/socket", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.012,
@@ -191,19 +268,26 @@ def _build(name: str) -> Task:
                          tool_body="tool/plug", depth=0.015, clearance=0.0004, episode_seconds=10.0, **local)
     if name == "key":
         walls = ("wall_xp", "wall_xn", "wall_yp", "wall_yn", "base")
-        world = WorldSpec(target_file="lock.xml", tool_file="key.xml", pairs=_pairs(("blade",), walls))
+        world = WorldSpec(target_file="lock.xml", tool_file="key.xml",
+                          pairs=_pairs(("blade",), walls) + _housing_pairs(("bow",), walls[:4])
+                          + (("tool/blade", "green_mat"),))
         return Insertion(name=name, world=world, target_body="target/lock", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.004, tips=(("tool/tip", "target/bottom"),),
                          tool_body="tool/key", depth=0.02, clearance=0.0003, episode_seconds=10.0, **local)
     if name == "card":
         world = WorldSpec(target_file="card_reader.xml", tool_file="card.xml",
-                          pairs=_pairs(("card",), ("base", "wall_yp", "wall_yn")), wrist_camera=CARD_CAMERA)
+                          pairs=_pairs(("card",), ("base", "wall_yp", "wall_yn")) + (("tool/card", "green_mat"),)
+                          + tuple((f, f"target/{w}") for f in FINGERS for w in ("wall_yp", "wall_yn")),
+                          pair_friction=0.2, wrist_camera=CARD_CAMERA)
         # The paper's card region: a 4 x 4 x 2 cm box in front of the reader (here: before the slot's start).
         return CardSwipe(name=name, world=world, target_body="target/reader", start_site="tool/edge",
                          start_offset=(-0.045, 0.0, 0.027 + 0.03), start_half_extent=(0.02, 0.02, 0.01),
                          grip_width=0.00076, episode_seconds=10.0)
     if name == "pick":
-        world = WorldSpec(target_file="block.xml", pairs=PICK_PAIRS, target_mocap=False)
+        # The elastomer pads grip the block as rubber does: friction 1, and a soft contact (20 ms, MuJoCo's
+        # default) — the pads yield by millimetres, and a squeeze at the stiff parts' 5 ms flings the block.
+        world = WorldSpec(target_file="block.xml", pairs=PICK_PAIRS, target_mocap=False, pair_friction=1.0,
+                          pair_solref=(0.02, 1.0))
         return PickBlock(name=name, world=world, target_body="target/block", start_site="hand/tool_mount",
                          start_offset=(0.0, 0.0, 0.04 + 0.10), gripper_action=True, gripper_start=0.0,
                          episode_seconds=8.0, **local)

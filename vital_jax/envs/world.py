@@ -80,6 +80,11 @@ class WorldSpec:
       tool_file: MJCF whose first body is the held tool, attached to the skin pad's `tool_mount`; or None.
       pairs: contact pairs as (geom name, geom name), names after prefixing ("tool/metal", "target/wall_xp",
         "hand/skin_pad", "table" ...).
+      pair_friction: sliding friction of every pair (MuJoCo's explicit pairs ignore the geoms' friction and
+        would silently use 1.0): 0.3 for plastic and metal parts, lower for a smooth card.
+      pair_solref: (time constant s, damping ratio) of every pair: about the 4.2 ms timestep, so a part
+        pressed by the controller's largest force sinks about 0.1 mm into another (scene.xml turns off
+        MuJoCo's refsafe clamp of the time constant to twice the timestep).
       scenes: cluttered configurations built into the world (hidden until a reset shows one).
       background_image: an image file laid on the mat and the backdrop instead of the green; or None.
       light_diffuse: diffuse intensity of the key light.
@@ -91,6 +96,8 @@ class WorldSpec:
     target_mocap: bool = True
     tool_file: str | None = None
     pairs: tuple[tuple[str, str], ...] = ()
+    pair_friction: float = 0.3
+    pair_solref: tuple[float, float] = (0.005, 1.0)
     scenes: tuple[SceneVariant, ...] = ()
     background_image: str | None = None
     light_diffuse: float = 0.6
@@ -124,7 +131,8 @@ def build_model(world: WorldSpec) -> mujoco.MjModel:
             spec.material(material).rgba = [1, 1, 1, 1]
     spec.light("key_light").diffuse = [world.light_diffuse] * 3
     for geom1, geom2 in world.pairs:
-        spec.add_pair(geomname1=geom1, geomname2=geom2)
+        spec.add_pair(geomname1=geom1, geomname2=geom2, condim=3, solref=list(world.pair_solref),
+                      friction=[world.pair_friction, world.pair_friction, 0.005, 0.0001, 0.0001])
     return spec.compile()
 
 
