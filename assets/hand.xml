@@ -1,6 +1,6 @@
 <!-- A floating parallel gripper moved like the xArm's Cartesian controller: three slides and a yaw hinge,
      each tracked by a position actuator. The left finger carries the AnySkin pad, a thin elastomer body on
-     five compliant joints (normal and two shear slides, two tilt hinges): the pad's deflection is what the
+     six compliant joints (normal and two shear slides, two tilt hinges, a twist hinge): the pad's deflection is what the
      tactile model (vital_jax/envs/tactile.py) turns into magnetometer readings. Held tools are attached to
      the site "tool_mount" on the pad, so every force on a tool passes through the skin (the compliant grasp).
      Armature on the skin joints keeps them stable at the 4.2 ms timestep (see the README, "Physics"). -->

@@ -1,4 +1,5 @@
-"""Evaluates a trained policy in the simulator: vectorised closed-loop episodes at 6 Hz.
+"""Evaluates a trained policy in the simulator: vectorised closed-loop episodes in the EnvConfig the run
+records (its training data's rate: 6 Hz for the pipeline's policies).
 
   python experiments/eval.py --checkpoint runs/usb/bc|runs/usb/rl --setting in_domain --episodes 50 --json FILE
       [--worlds 25] [--seed 1000] [--no-ensemble] [--video DIR]
@@ -37,7 +38,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1000,
                         help="evaluation seed; keep it away from collect.py's --seed (default 0): the same seed "
                              "draws the same starts as the demonstrations")
-    parser.add_argument("--no-ensemble", action="store_true", help="execute the newest chunk's first action")
+    parser.add_argument("--no-ensemble", action="store_true",
+                        help="execute the newest chunk's first action (BC runs; an RL policy is always ensembled)")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--video", type=Path, default=None, help="write GIFs of a few episodes here")
     parser.add_argument("--video-episodes", type=int, default=3)

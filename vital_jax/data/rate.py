@@ -65,6 +65,8 @@ def subsample_dataset(source: Path, out: Path, control_hz: float) -> dict:
                                               "original": metadata["source"]},
                action_low=(np.asarray(metadata["action_low"]) * scale).tolist(),
                action_high=(np.asarray(metadata["action_high"]) * scale).tolist())
+    if "env" in new:  # the recording's EnvConfig, at the new rate
+        new["env"] = {**new["env"], "control_hz": control_hz}
     writer = DatasetWriter(out, new)
     for episode in iter_episodes(source, metadata):
         resampled = subsample_episode(episode, factor, relative)

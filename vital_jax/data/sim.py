@@ -13,8 +13,8 @@ RELEVANT_CLASSES = (Semantic.TARGET, Semantic.HELD, Semantic.GRIPPER)
 
 
 def sim_metadata(env: VisuotactileEnv, setting: str, background: str | None = None) -> dict:
-    """Dataset metadata (all but the episode list) for demonstrations recorded in `env`; `env` is the
-    EnvConfig they were recorded in (what a policy trained on them is evaluated in, at its own rate)."""
+    """Dataset metadata (all but the episode list) for demonstrations recorded in `env`; its `env` entry is
+    env's EnvConfig (what a policy trained on them is evaluated in, at the data's rate)."""
     c = env.config
     low, high = action_bounds(c.max_speed, c.max_yaw_speed, c.control_hz, env.action_size)
     return {"task": env.task.name, "setting": setting, "background": background,

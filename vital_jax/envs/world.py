@@ -82,9 +82,9 @@ class WorldSpec:
         "hand/skin_pad", "table" ...).
       pair_friction: sliding friction of every pair (MuJoCo's explicit pairs ignore the geoms' friction and
         would silently use 1.0): 0.3 for plastic and metal parts, lower for a smooth card.
-      pair_solref: (time constant s, damping ratio) of every pair: about the 4.2 ms timestep, so a part
+      pair_solref: (time constant s, damping ratio) of every pair: 5 ms, near the 4.2 ms timestep, so a part
         pressed by the controller's largest force sinks about 0.1 mm into another (scene.xml turns off
-        MuJoCo's refsafe clamp of the time constant to twice the timestep).
+        MuJoCo's refsafe clamp of the time constant to twice the timestep); soft parts may ask for more.
       scenes: cluttered configurations built into the world (hidden until a reset shows one).
       background_image: an image file laid on the mat and the backdrop instead of the green; or None.
       light_diffuse: diffuse intensity of the key light.

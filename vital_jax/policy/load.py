@@ -32,6 +32,9 @@ def make_actor(bc_config: bc.BCConfig, bc_params, normaliser: Normaliser, rl_con
         return act, init, (bc_params, normaliser)
     if actor_params is None:
         raise ValueError("an RL policy needs its actor's parameters")
+    if not ensemble or m != DEFAULT_M:
+        raise ValueError(f"an RL policy runs its base ensembled with m={DEFAULT_M}, as it was trained; got "
+                         f"ensemble={ensemble}, m={m}")
     act, init = residual_actor(bc_config)
     return act, init, (actor_params, make_frozen(bc_config, rl_config, bc_params, normaliser))
 
