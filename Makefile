@@ -4,7 +4,7 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install train baselines test bench blind-push show clean
+.PHONY: install train baselines ablation test bench blind-push show clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -75,6 +75,23 @@ BASELINE_EVALS := $(foreach m,$(BASELINES),$(foreach s,$(SETTINGS_EVAL),$(RUN)/e
 
 baselines: install
 	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/vital_bc_$(s).json)
+	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
+
+# What touch is worth (README, "Touch"): BAKU, ViSk, ViTaL-BC, ViTaL and the same residual RL on BAKU (no touch
+# anywhere), in-domain, on the same demonstrations; RUN/ablation.json and RUN/ablation.md, added to the report.
+$(RUN)/rl_visual/done: $(RUN)/baku/done
+	$(PY) experiments/train_rl.py --task $(TASK) --method vital --preset $(PRESET) --bc $(RUN)/baku --out $(RUN)/rl_visual
+	touch $@
+
+$(RUN)/eval/visual_residual_%.json: $(RUN)/rl_visual/done
+	$(PY) experiments/eval.py --checkpoint $(RUN)/rl_visual --setting $* --episodes $(EVAL_EPISODES) --json $@
+
+ABLATION_EVALS := $(foreach m,baku visk vital_bc vital visual_residual,$(RUN)/eval/$(m)_in_domain.json)
+
+ablation: install
+	@mkdir -p $(RUN)
+	@$(MAKE) --no-print-directory $(ABLATION_EVALS)
+	$(PY) experiments/ablation.py --run $(RUN)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
 
 $(RUN)/report.md: $(EVALS)

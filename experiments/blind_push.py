@@ -4,7 +4,7 @@ For each task and each cell of offsets x directions (world xy plane, 0 deg = +x,
 
   1. align: a proportional controller on the privileged tool point (the mean of the tips) moves it to the
      hole's axis (goal_pos, the mean of the bottoms) plus the cell's offset, 3 mm above the entrance
-     (goal z + the task's depth), and the hand's yaw to 0; rounds of ALIGN_SECONDS repeat until every world
+     (goal z + the task's depth), and the hand's yaw to the hole's; rounds of ALIGN_SECONDS repeat until every world
      is within ALIGN_TOL laterally, HEIGHT_TOL in height and YAW_TOL in yaw (or MAX_ROUNDS pass), and the
      achieved offset is recorded;
   2. push: dz = -max per step, dx = dy = dyaw = 0, for `push_seconds`. A cell seats when the env's
@@ -57,7 +57,7 @@ def push_config():
 
 
 def grid(offsets_mm, directions_deg) -> tuple[list[tuple[float, float]], np.ndarray]:
-    """Cells (offset mm, direction deg), offset-major, and their world-frame xy offsets (n, 2) in m."""
+    """Cells (offset mm, direction deg), offset-major, and their xy offsets in the hole's frame (n, 2) in m."""
     cells = [(float(o), float(d)) for o in offsets_mm for d in directions_deg]
     xy = np.array([[o * np.cos(np.deg2rad(d)), o * np.sin(np.deg2rad(d))] for o, d in cells]) * 1e-3
     return cells, xy
@@ -72,11 +72,14 @@ def make_scans(env, offsets_xy: np.ndarray):
     push_action = jnp.tile(jnp.array([0.0, 0.0, -limit[2], 0.0]), (env.num_worlds, 1))
 
     def align_action(p, offset):
-        """(4,): heading-frame step of the tool point towards the cell's point above the entrance, yaw to 0."""
+        """(4,): heading-frame step of the tool point towards the cell's point above the entrance, the hand's
+        yaw to the hole's."""
         tool, goal, yaw = p["tool_pos"], p["goal_pos"], p["ee_pose"][3]
-        error = jnp.array([goal[0] + offset[0], goal[1] + offset[1], goal[2] + depth + HOVER]) - tool
+        turn = jnp.array([[jnp.cos(p["goal_yaw"]), -jnp.sin(p["goal_yaw"])], [jnp.sin(p["goal_yaw"]), jnp.cos(p["goal_yaw"])]])
+        off = turn @ offset  # the cell's offset is in the hole's frame
+        error = jnp.array([goal[0] + off[0], goal[1] + off[1], goal[2] + depth + HOVER]) - tool
         dx, dy = spaces.world_to_heading(error[0], error[1], yaw)
-        return jnp.clip(GAIN * jnp.stack([dx, dy, error[2], -yaw]), -limit, limit)
+        return jnp.clip(GAIN * jnp.stack([dx, dy, error[2], p["goal_yaw"] - yaw]), -limit, limit)
 
     def align(state):
         def body(state, _):
@@ -96,15 +99,17 @@ def make_scans(env, offsets_xy: np.ndarray):
 
 def align(env, align_scan, state, offsets_xy: np.ndarray):
     """Runs align rounds until every world is aligned or MAX_ROUNDS pass; returns (state, the achieved
-    world-frame xy offsets of the tool point from the axis (n, 2), their misses from the cells' (n,), the
+    xy offsets (in the hole's frame) of the tool point from the axis (n, 2), their misses from the cells' (n,), the
     entrance heights (n,)), in m."""
     for rounds in range(1, MAX_ROUNDS + 1):
         state = align_scan(state)
         p = jax.device_get(state.obs["privileged"])
-        applied = p["tool_pos"][:, :2] - p["goal_pos"][:, :2]
+        world = p["tool_pos"][:, :2] - p["goal_pos"][:, :2]
+        c, s = np.cos(p["goal_yaw"]), np.sin(p["goal_yaw"])
+        applied = np.stack([c * world[:, 0] + s * world[:, 1], -s * world[:, 0] + c * world[:, 1]], axis=1)
         miss = np.linalg.norm(applied - offsets_xy, axis=1)
         entrance = p["goal_pos"][:, 2] + env.task.depth
-        height, yaw = p["tool_pos"][:, 2] - entrance, np.abs(p["ee_pose"][:, 3])
+        height, yaw = p["tool_pos"][:, 2] - entrance, np.abs(p["ee_pose"][:, 3] - p["goal_yaw"])
         if miss.max() < ALIGN_TOL and np.abs(height - HOVER).max() < HEIGHT_TOL and yaw.max() < YAW_TOL:
             break
     else:

@@ -24,9 +24,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from vital_jax.data import write_json  # noqa: E402
 
-METHOD_ORDER = ("baku", "visk", "vital_bc", "vital", "rlpd")
+METHOD_ORDER = ("baku", "visk", "vital_bc", "vital", "visual_residual", "rlpd")
 NAMES = {"vital_bc": "ViTaL-BC", "vital": "ViTaL (BC + residual RL)", "rlpd": "RLPD", "baku": "BAKU",
-         "visk": "ViSk"}
+         "visk": "ViSk", "visual_residual": "visual BC + residual RL (no touch)"}
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -106,6 +106,9 @@ def main() -> None:
                          if match else "-")
         lines.append(f"| {NAMES.get(method, method)} | " + " | ".join(cells) + " |")
     lines += ["", f"![learning curves]({curves.name})", ""]
+    ablation = args.run / "ablation.md"  # written by experiments/ablation.py (make ablation)
+    if ablation.is_file():
+        lines += [ablation.read_text()]
     videos = sorted((args.run / "video").glob("*.gif"))
     if videos:
         lines += ["Rollouts of the final policy (wrist view | tactile traces):", ""]

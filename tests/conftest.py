@@ -15,7 +15,7 @@ TEST_IMAGE = 32
 TEST_WORLDS = 2
 EXPERT_WORLDS = 4
 EXPERT_HZ = 30.0
-EXPERT_SECONDS = {"usb": 8.0, "pick": 6.0}
+EXPERT_SECONDS = {"usb": 12.0, "pick": 6.0}
 EXPERT_KEY = 7
 
 

@@ -17,6 +17,8 @@ import pytest
 
 from vital_jax.envs import TASKS, Batched, env_preset, make_env
 from vital_jax.envs.core import HAND_JOINTS, State
+from vital_jax.envs.tasks import make_task
+from vital_jax.envs.world import build_model, fixture_bodies
 
 WORLDS = 2
 CONFIG = dataclasses.replace(env_preset("cpu"), image_size=32)
@@ -39,6 +41,58 @@ def test_reset_and_step_under_jit_and_vmap(task):
     assert np.all(np.asarray(state.info["steps"]) == 2) and np.all(ee[:, 2] > 0.1)
     seg = np.asarray(state.obs["wrist_seg"])
     assert all(len(np.unique(seg[w])) >= 3 for w in range(WORLDS))  # the gripper, its tool or target, background
+    shift, turn = env.task.target_jitter
+    if shift > 0:  # the faceplate's pose within its housing: inside the jitter's box, and not the same twice
+        m = env.mj_model
+        plate = np.asarray(state.data.xpos[:, m.body(env.task.target_body).id])
+        housing = np.asarray(state.data.xpos[:, m.body(fixture_bodies(m, env.task.target_body)[0]).id])
+        yaw = np.asarray(state.obs["privileged"]["goal_yaw"])
+        assert np.all(np.abs(plate - housing)[:, :2] <= shift + 1e-6) and np.all(np.abs(yaw) <= turn + 1e-6)
+        assert np.linalg.norm(plate[0] - plate[1]) > 1e-5 and abs(yaw[0] - yaw[1]) > 1e-5
+
+
+def _rectangles(model, body: str, top: float) -> np.ndarray:
+    """(n, 4) x-y extents (x0, x1, y0, y1), body frame, of the body's boxes whose top face is at `top` (m)."""
+    out = [[*(model.geom_pos[g][:2, None] + np.outer(model.geom_size[g][:2], [-1, 1])).ravel()]
+           for g in range(model.ngeom) if model.geom_bodyid[g] == model.body(body).id
+           and abs(model.geom_pos[g][2] + model.geom_size[g][2] - top) < 1e-9]
+    return np.array(out)
+
+
+@pytest.mark.parametrize("task", ["usb", "plug", "key"])
+def test_faceplate_edges_hidden_at_every_jitter(task):
+    """The faceplate (the target body) and its housing's frame are level, so the camera sees one surface;
+    at every corner of the jitter the faceplate still covers the frame's window (no gap shows where it is)
+    and stays inside the housing's outline (its edges never show). Checked on the boxes of the MJCF."""
+    spec = make_task(task)
+    model = build_model(spec.world)
+    (housing,) = fixture_bodies(model, spec.target_body)
+    plate_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == model.body(spec.target_body).id]
+    top = max(model.geom_pos[g][2] + model.geom_size[g][2] for g in plate_geoms)
+    plate, frame = _rectangles(model, spec.target_body, top), _rectangles(model, housing, top)
+    assert len(plate) == len(plate_geoms) and len(frame) == 4  # every faceplate box is level with the frame
+    plate_box = [plate[:, 0].min(), plate[:, 1].max(), plate[:, 2].min(), plate[:, 3].max()]
+    outline = [frame[:, 0].min(), frame[:, 1].max(), frame[:, 2].min(), frame[:, 3].max()]
+    # The window: between the x frames' inner edges and the y frames' inner edges.
+    xs = frame[np.argsort(frame[:, 1] - frame[:, 0])[:2]]  # the two narrow (x) frame boxes
+    ys = frame[np.argsort(frame[:, 3] - frame[:, 2])[:2]]
+    window = [xs[:, 1].min(), xs[:, 0].max(), ys[:, 3].min(), ys[:, 2].max()]
+    assert window[0] < 0 < window[1] and window[2] < 0 < window[3]
+
+    def corners(box):
+        return np.array([[x, y] for x in box[:2] for y in box[2:]])
+
+    shift, turn = spec.target_jitter
+    assert shift >= 7 * spec.clearance
+    for dx in (-shift, shift):
+        for dy in (-shift, shift):
+            for yaw in (-turn, turn):
+                rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+                placed = corners(plate_box) @ rot.T + [dx, dy]  # faceplate corners, housing frame
+                assert np.all(np.abs(placed[:, 0]) < outline[1]) and np.all(np.abs(placed[:, 1]) < outline[3])
+                window_in_plate = (corners(window) - [dx, dy]) @ rot  # window corners, faceplate frame
+                assert np.all(np.abs(window_in_plate[:, 0]) < plate_box[1])
+                assert np.all(np.abs(window_in_plate[:, 1]) < plate_box[3])
 
 
 def _placed(env, tool_point_offset, yaw=0.0, skin=None):

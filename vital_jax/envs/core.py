@@ -36,7 +36,7 @@ from vital_jax.envs import tactile
 wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
 from vital_jax.envs.settings import FAR_START, Setting, get_setting
 from vital_jax.envs.tasks import Task
-from vital_jax.envs.world import HIDDEN, build_model, semantic_table
+from vital_jax.envs.world import HIDDEN, build_model, fixture_bodies, semantic_table
 
 HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
 SKIN_JOINTS = tuple(f"hand/{name}" for name in tactile.SKIN_JOINTS)
@@ -139,6 +139,7 @@ class VisuotactileEnv:
         self._hand_origin = m.body("hand/hand").pos.copy()
         self._ee_site = m.site("hand/ee").id
         self._target_body = self.task.target_body
+        self._fixtures = fixture_bodies(m, self.task.target_body)
         self._semantic = jnp.asarray(semantic_table(m))
         self._finger_start = self._finger_start_target()
         self._rest = mujoco.MjData(m)  # the settled start pose, with all derived quantities (host side)
@@ -311,18 +312,27 @@ class VisuotactileEnv:
         return data.replace(qpos=qpos, ctrl=ctrl)
 
     def _place_scene(self, data: mjx.Data, target: jax.Array, rng: jax.Array) -> mjx.Data:
-        """Moves the target to `target` (world, m) and shows one of the setting's scenes (if any)."""
+        """Moves the target's frame to `target` (world, m): its fixtures there, the target itself offset
+        within them by the task's jitter; and shows one of the setting's scenes (if any)."""
         m = self.mj_model
+        k_scene, k_shift, k_turn = jax.random.split(rng, 3)
         mocap_pos, mocap_quat, qpos = data.mocap_pos, data.mocap_quat, data.qpos
+        for fixture in self._fixtures:
+            mocap_pos = mocap_pos.at[m.body_mocapid[m.body(fixture).id]].set(target)
         if self.task.world.target_mocap:
-            mocap_pos = mocap_pos.at[m.body_mocapid[m.body(self._target_body).id]].set(target)
+            shift, turn = self.task.target_jitter
+            offset = jax.random.uniform(k_shift, (2,), minval=-shift, maxval=shift)
+            yaw = jax.random.uniform(k_turn, (), minval=-turn, maxval=turn)
+            target_id = m.body_mocapid[m.body(self._target_body).id]
+            mocap_pos = mocap_pos.at[target_id].set(target.at[:2].add(offset))
+            mocap_quat = mocap_quat.at[target_id].set(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
         else:  # a loose target: its free joint's position, keeping its height above the target frame
             adr = m.joint(m.body(self._target_body).jntadr[0]).qposadr[0]
             rest_xy = self._init_qpos[adr: adr + 2] - jnp.asarray(self.task.world.target_pos[:2])
             qpos = qpos.at[adr: adr + 2].set(target[:2] + rest_xy)
         scenes = self.setting.scenes
         if scenes:
-            shown = jax.random.randint(rng, (), 0, len(scenes))
+            shown = jax.random.randint(k_scene, (), 0, len(scenes))
             for index in range(len(scenes)):
                 cover = m.body_mocapid[m.body(f"scene{index}/cover").id]
                 clutter = m.body_mocapid[m.body(f"scene{index}/clutter").id]

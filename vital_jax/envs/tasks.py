@@ -25,6 +25,12 @@ def _tilt(xmat: jax.Array) -> jax.Array:
     return jnp.arccos(jnp.clip(jnp.reshape(xmat, (3, 3))[2, 2], -1.0, 1.0))
 
 
+def _yaw(xmat: jax.Array) -> jax.Array:
+    """Yaw (rad) of a body about the world z axis, from its rotation matrix ((3, 3) or (9,))."""
+    xmat = jnp.reshape(xmat, (3, 3))
+    return jnp.arctan2(xmat[1, 0], xmat[0, 0])
+
+
 @dataclasses.dataclass(frozen=True)
 class Task:
     """Base of the tasks. Positions in metres, world frame; the table top is z = 0.
@@ -43,6 +49,8 @@ class Task:
       gripper_start: the initial gripper command, 0 = open, 1 = closed on the held tool.
       grip_width: thickness of the held tool between the pads, m (0: none held).
       hold_seconds: success needs `holds` true without a break for at least this long, s (0: in one state).
+      target_jitter: (x-y half range m, yaw half range rad) of the target's pose within its fixtures (a
+        faceplate in its housing, world.py), uniform per reset; (0, 0): the target sits at its frame.
     """
 
     name: str
@@ -57,6 +65,7 @@ class Task:
     gripper_start: float = 1.0
     grip_width: float = 0.0
     hold_seconds: float = 0.0
+    target_jitter: tuple[float, float] = (0.0, 0.0)
 
     def privileged(self, model: mujoco.MjModel, data, target_pos: jax.Array) -> dict[str, jax.Array]:
         """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres.
@@ -97,6 +106,11 @@ class Insertion(Task):
     about 15 Hz (67 ms a period); holding for several of those periods means the tool stayed home under the
     push, as a person holds a plug for a moment before letting go, while costing little of the 10 s episode.
 
+    Why the jitter (3 mm, 0.05 rad): the hole's faceplate sits in a housing whose outline is all the wrist
+    camera sees of the target at contact (the held tool covers the hole, docs/images/occlusion.png); varying
+    the faceplate's pose by 7-8x the clearance means that outline does not locate the hole to better than a
+    few millimetres, while the hole itself, seen before the tool covers it, does to about a pixel.
+
     Attributes:
       tips: (tool site, bottom site) per tip.
       tool_body: the held tool's body.
@@ -113,6 +127,7 @@ class Insertion(Task):
     seat_tolerance: float = 0.0003
     max_tilt: float = 0.1
     hold_seconds: float = 0.4
+    target_jitter: tuple[float, float] = (0.003, 0.05)
 
     def _tips_and_bottoms(self, model, data) -> tuple[jax.Array, jax.Array]:
         """(n, 3) tip positions and (n, 3) bottom positions, world frame, m."""
@@ -127,6 +142,7 @@ class Insertion(Task):
             "tool_quat": data.xquat[model.body(self.tool_body).id],
             "goal_pos": bottoms.mean(axis=0),
             "target_pos": target_pos,
+            "goal_yaw": _yaw(data.xmat[model.body(self.target_body).id]),
             "tip_errors": jnp.linalg.norm(tips - bottoms, axis=1),
         }
 
@@ -231,6 +247,10 @@ def _pairs(tool_geoms, target_geoms):
 
 
 FINGERS = ("hand/left_finger", "hand/right_finger")
+# The housing's frame around an insertion's faceplate (usb_port.xml, power_socket.xml, lock.xml). Only the tool's
+# inserted part can reach it: the tool's body and the fingers come within reach of the surface only when that
+# part is in the hole, over the faceplate.
+FRAME = ("frame_xp", "frame_xn", "frame_yp", "frame_yn")
 
 
 def _housing_pairs(tool_geoms, housing_geoms):
@@ -246,34 +266,39 @@ PICK_PAIRS = (("hand/skin_pad", "target/block"), ("hand/right_pad", "target/bloc
 CARD_CAMERA = ((0.0, -0.06, -0.005), (1.0, 0.0, 0.0, 0.0, 0.857, 0.514))
 
 
+# An insertion found by feel: about 3 s to reach the rim from the start region, up to 6 s of spiral search for
+# a 3 mm error of the eye's estimate (2.4 sigma), and the push home and its hold.
+INSERTION_SECONDS = 15.0
+
+
 def _build(name: str) -> Task:
     local = {"start_half_extent": (0.03, 0.03, 0.0)}  # the paper's 6 cm x 6 cm region, 10 cm above
     if name == "usb":
         walls = ("wall_xp", "wall_xn", "wall_yp", "wall_yn", "hub_base")
         world = WorldSpec(target_file="usb_port.xml", tool_file="usb_plug.xml",
-                          pairs=_pairs(("metal",), walls) + _housing_pairs(("plastic",), walls[:4])
+                          pairs=_pairs(("metal",), walls + FRAME) + _housing_pairs(("plastic",), walls[:4])
                           + (("tool/metal", "green_mat"),))
         return Insertion(name=name, world=world, target_body="target/port", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.025 + 0.10), grip_width=0.008, tips=(("tool/tip", "target/port_bottom"),),
-                         tool_body="tool/plug", depth=0.012, clearance=0.0004, episode_seconds=10.0, **local)
+                         tool_body="tool/plug", depth=0.012, clearance=0.0004, episode_seconds=INSERTION_SECONDS, **local)
     if name == "plug":
         around = ("base", "centre", "side_{0}_yp", "side_{0}_yn", "outer_{0}")
         pairs = tuple(p for prong in "ab" for p in _pairs((f"prong_{prong}",), (g.format(prong) for g in around)))
         housing = ("centre", "outer_a", "outer_b")
-        pairs += _housing_pairs(("body",), housing) + (("tool/prong_a", "green_mat"), ("tool/prong_b", "green_mat"))
+        pairs += _pairs(("prong_a", "prong_b"), FRAME) + _housing_pairs(("body",), housing) + (("tool/prong_a", "green_mat"), ("tool/prong_b", "green_mat"))
         world = WorldSpec(target_file="power_socket.xml", tool_file="power_plug.xml", pairs=pairs)
         return Insertion(name=name, world=world, target_body="target/socket", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.012,
                          tips=(("tool/tip_a", "target/bottom_a"), ("tool/tip_b", "target/bottom_b")),
-                         tool_body="tool/plug", depth=0.015, clearance=0.0004, episode_seconds=10.0, **local)
+                         tool_body="tool/plug", depth=0.015, clearance=0.0004, episode_seconds=INSERTION_SECONDS, **local)
     if name == "key":
         walls = ("wall_xp", "wall_xn", "wall_yp", "wall_yn", "base")
         world = WorldSpec(target_file="lock.xml", tool_file="key.xml",
-                          pairs=_pairs(("blade",), walls) + _housing_pairs(("bow",), walls[:4])
+                          pairs=_pairs(("blade",), walls + FRAME) + _housing_pairs(("bow",), walls[:4])
                           + (("tool/blade", "green_mat"),))
         return Insertion(name=name, world=world, target_body="target/lock", start_site="tool/tip",
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.004, tips=(("tool/tip", "target/bottom"),),
-                         tool_body="tool/key", depth=0.02, clearance=0.0003, episode_seconds=10.0, **local)
+                         tool_body="tool/key", depth=0.02, clearance=0.0003, episode_seconds=INSERTION_SECONDS, **local)
     if name == "card":
         world = WorldSpec(target_file="card_reader.xml", tool_file="card.xml",
                           pairs=_pairs(("card",), ("base", "wall_yp", "wall_yn")) + (("tool/card", "green_mat"),)

@@ -73,7 +73,10 @@ class WorldSpec:
     """What goes into one task's world. Paths are relative to `assets/`.
 
     Attributes:
-      target_file: MJCF whose first body is the target (port, socket, block); attached at `target_pos`.
+      target_file: MJCF whose first body is the target (port, socket, block); attached at `target_pos`. Any
+        further top-level bodies are the target's fixtures (the housing a faceplate sits in): static mocap
+        bodies a reset places at the target's frame, while the target itself may be offset within them
+        (`Task.target_jitter`).
       target_pos: world position of the target's frame at the training position, metres.
       target_mocap: the target is a static mocap body (moved per world by a reset); False for loose
         targets such as the pick block, whose free joint a reset sets instead.
@@ -116,6 +119,8 @@ def build_model(world: WorldSpec) -> mujoco.MjModel:
     target_body = spec.worldbody.add_frame(pos=list(world.target_pos)).attach_body(
         target.worldbody.first_body(), "target/", "")
     target_body.mocap = world.target_mocap
+    for fixture in _top_level_bodies(target)[1:]:
+        spec.worldbody.add_frame(pos=list(world.target_pos)).attach_body(fixture, "target/", "").mocap = True
     if world.tool_file is not None:
         tool = mujoco.MjSpec.from_file(str(ASSETS / world.tool_file))
         spec.site("hand/tool_mount").attach_body(tool.worldbody.first_body(), "tool/", "")
@@ -134,6 +139,23 @@ def build_model(world: WorldSpec) -> mujoco.MjModel:
         spec.add_pair(geomname1=geom1, geomname2=geom2, condim=3, solref=list(world.pair_solref),
                       friction=[world.pair_friction, world.pair_friction, 0.005, 0.0001, 0.0001])
     return spec.compile()
+
+
+def _top_level_bodies(spec: mujoco.MjSpec) -> list:
+    """The bodies directly under an MJCF's worldbody, in file order."""
+    bodies, body = [], spec.worldbody.first_body()
+    while body is not None:
+        bodies.append(body)
+        body = spec.worldbody.next_body(body)
+    return bodies
+
+
+def fixture_bodies(model: mujoco.MjModel, target_body: str) -> tuple[str, ...]:
+    """Names of the target's fixtures in a built model: the mocap bodies from the target file (prefix
+    "target/", children of the world) other than the target body itself."""
+    return tuple(model.body(b).name for b in range(1, model.nbody)
+                 if model.body(b).name.startswith("target/") and model.body_parentid[b] == 0
+                 and model.body_mocapid[b] >= 0 and model.body(b).name != target_body)
 
 
 def _add_scene(spec: mujoco.MjSpec, index: int, variant: SceneVariant) -> None:

@@ -46,7 +46,8 @@ class LoadedPolicy:
 
     Attributes:
       run_dir: the run directory; record: its config.json; checkpoint_step: the restored checkpoint.
-      task, method ("baku", "visk", "vital_bc", "vital", "rlpd"), preset.
+      task, method ("baku", "visk", "vital_bc", "vital", "rlpd", or "visual_residual": ViTaL's residual RL on a
+        base without touch, the paper's tactile ablation), preset.
       env: the EnvConfig the policy is evaluated in, as JSON-able data (`vital_jax.envs.EnvConfig` fields).
       dataset: the BC training data's metadata (less its episode list): action and tactile specs.
       bc_config, bc_params, normaliser: the BC network (the base of an RL policy).
@@ -91,6 +92,8 @@ def load_policy(run_dir: Path, ensemble: bool = True) -> LoadedPolicy:
         actor_params = residual.load_actor(run_dir, rl_config, bc_config.model.feature_dim,
                                            bc_config.model.action_dim)
     method, preset = (rl_config or bc_config).method, (rl_config or bc_config).preset
+    if method == "vital" and not bc_config.model.use_tactile:
+        method = "visual_residual"
     act, init, params = make_actor(bc_config, bc_params, normaliser, rl_config, actor_params, ensemble)
     checkpointer = Checkpointer(run_dir)
     step = checkpointer.latest_step()
