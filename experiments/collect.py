@@ -34,6 +34,8 @@ def main() -> None:
     parser.add_argument("--worlds", type=int, default=16, help="worlds simulated at once")
     parser.add_argument("--setting", default="in_domain", choices=tuple(SETTINGS))
     parser.add_argument("--background", default=None, help="an image file replacing the green mat and backdrop")
+    parser.add_argument("--image-size", type=int, default=None,
+                        help="wrist image side in pixels (default: the preset's); small for success-rate tables")
     parser.add_argument("--keep-failures", action="store_true",
                         help="also write the expert's failed episodes (by default only successes are demonstrations)")
     args = parser.parse_args()
@@ -41,8 +43,8 @@ def main() -> None:
         parser.error("--episodes must be at least 1")
     log = setup_logging()
     num_worlds = min(args.worlds, args.episodes)
-    env, act, num_steps = expert_env(args.task, args.preset, num_worlds, setting=args.setting,
-                                     background=args.background)
+    env, act, num_steps = expert_env(args.task, args.preset, num_worlds, image_size=args.image_size,
+                                     setting=args.setting, background=args.background)
     writer = DatasetWriter(args.out, sim_metadata(env, args.setting, args.background))
     rng = jax.random.PRNGKey(args.seed)
     attempts, written, successes, lengths, start = 0, 0, 0, [], time.time()

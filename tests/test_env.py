@@ -26,7 +26,7 @@ def test_observation_spec(usb, first):
     assert obs["wrist_depth"].shape == (TEST_WORLDS, TEST_IMAGE, TEST_IMAGE)
     assert obs["tactile"].shape == (TEST_WORLDS, 15) and obs["tactile"].dtype == jnp.float32
     assert set(obs["privileged"]) == {"tool_pos", "tool_quat", "goal_pos", "target_pos", "ee_pose", "tool_vel",
-                                      "tip_errors"}
+                                      "tip_errors", "goal_yaw"}
     assert usb.env.action_size == 4
 
 

@@ -81,8 +81,22 @@ def test_native_script_inserts(script):
 # pure-JAX backend strays up to 2.5 mm from C during the slide (0.4 mm at the end), see the README.
 @pytest.mark.parametrize("impl", ["warp"])
 def test_mjx_matches_native(script, impl):
+    """Three parts of the insertion, each against C: on the rim (until the script slides the hand over the
+    hole at 1 s) the tip tracks C's; the plug drops off the rim into the port within a few physics steps of
+    C's drop — the drop is abrupt (the tip falls millimetres in a few steps), so comparing positions step by
+    step across it would measure its timing, not the physics; and from 0.5 s after the slide to the end
+    (pressing home) the tip tracks C's again."""
     trajectory = _mjx_tip_trajectory(script, impl)
     native = script["native"]
+    dt = script["env"].mj_model.opt.timestep
     error = np.linalg.norm(trajectory - native, axis=1)
+    rim, settled = slice(0, int(1.0 / dt)), slice(int(1.5 / dt), None)
+    assert error[rim].max() < 0.0005, f"{impl}: on the rim the tip strays {error[rim].max():.5f} m from C's"
+
+    def drop_step(tip):  # the first step with the tip 2 mm below the port's entrance
+        return int(np.argmax(tip[:, 2] < 0.025 - 0.002))
+
+    assert abs(drop_step(trajectory) - drop_step(native)) <= 4, \
+        f"{impl}: drops at step {drop_step(trajectory)}, C at {drop_step(native)}"
+    assert error[settled].max() < 0.001, f"{impl}: pressing home the tip strays {error[settled].max():.5f} m"
     assert error[-1] < 0.001, f"{impl}: final tip {trajectory[-1]} vs native {native[-1]}"
-    assert error.max() < 0.002, f"{impl}: worst tip error {error.max():.4f} m at step {error.argmax()}"

@@ -38,14 +38,20 @@ def reached():
     return env, result
 
 
-def test_aim_point_is_the_port_entrance(reached):
-    """The aim point (the target's top centre, from its geoms) is the port's entrance site of the MJCF."""
+def test_aim_point_is_the_housing_over_the_port(reached):
+    """The aim point (the target's top centre, from its geoms) is the housing's centre at the entrance's
+    height: what a localiser sees of the target. The port itself sits within the task's jitter of it (the
+    local policy finds it), and not on it."""
     env, _ = reached
     assert execute.target_top_height(env) == pytest.approx(0.025)
     state = execute.jit_reset(env, jax.random.split(jax.random.PRNGKey(5), TEST_WORLDS))
     entrance = np.asarray(state.data.site_xpos[:, env.mj_model.site("target/port_entrance").id])
-    np.testing.assert_allclose(execute.aim_points(env, np.asarray(state.obs["privileged"]["target_pos"])), entrance,
-                               atol=1e-6)
+    aim = execute.aim_points(env, np.asarray(state.obs["privileged"]["target_pos"]))
+    housing = np.asarray(state.data.xpos[:, env.mj_model.body("target/hub").id])
+    np.testing.assert_allclose(aim[:, :2], housing[:, :2], atol=1e-6)
+    np.testing.assert_allclose(aim[:, 2], entrance[:, 2], atol=1e-6)
+    offset = np.abs(entrance[:, :2] - aim[:, :2])
+    assert np.all(offset <= env.task.target_jitter[0] + 1e-6) and np.all(np.linalg.norm(offset, axis=1) > 1e-5)
 
 
 def test_oracle_localisation_is_exact_up_to_the_depth_pixel(reached):

@@ -68,9 +68,10 @@ class Task:
     target_jitter: tuple[float, float] = (0.0, 0.0)
 
     def privileged(self, model: mujoco.MjModel, data, target_pos: jax.Array) -> dict[str, jax.Array]:
-        """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres.
+        """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres (and
+        task-specific extras: an insertion's goal_yaw, the hole's yaw in rad, and tip_errors).
 
-        `target_pos` is where the reset put the target's frame."""
+        `target_pos` is where the reset put the target's frame (its housing; the hole may be offset in it)."""
         raise NotImplementedError
 
     def holds(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array], dt: float) -> jax.Array:

@@ -3,9 +3,10 @@ move the hand to a start pose sampled in the task's start region around the loca
 to the local policy — the paper's reaching phase, one vectorised rollout per episode group.
 
 The aim point. A localiser names the target's top centre: directly above the target frame's origin, at the
-height of the highest of the target's geoms (`target_top_height`) — the USB port's entrance (the site
-`target/port_entrance`), the socket's and the lock's faces, the card reader's top, the block's top face. It is
-the part of the target the third-person camera sees, and the tasks' start regions are given relative to the
+height of the highest of the target's geoms (`target_top_height`) — the face of the USB hub, the socket and
+the lock (the housing's centre: the hole itself sits within the task's jitter of it, a few millimetres, for
+the local policy to find), the card reader's top, the block's top face. It is the part of the target the
+third-person camera sees, and the tasks' start regions are given relative to the
 target frame as that height plus the paper's offset (USB: the entrance at 2.5 cm, plus 10 cm). The oracle gets
 this point's pixel; the learned localiser is trained on it (`render_scenes`).
 
