@@ -59,3 +59,39 @@ def test_collect_subsample_inspect_cli(tmp_path):
     (demos / "episode_00001.npz").write_bytes((demos / "episode_00001.npz").read_bytes()[:200])
     done = script("inspect_data.py", demos)
     assert done.returncode != 0 and "episode_00001.npz" in done.stderr and "truncated" in done.stderr
+
+
+@pytest.mark.parametrize("task", ["usb", "card"])
+def test_expert_sees_the_target_only_through_its_estimate(expert_runs, task):
+    """Move the true hole (slot) by a few millimetres and the expert's estimate error the other way: the
+    seen target is unchanged, and so is every action, in every phase. The expert has no other route to the
+    privileged target pose than its noisy estimate."""
+    import jax
+    import jax.numpy as jnp
+
+    from vital_jax.envs import experts
+
+    env = expert_runs("usb").env if task == "usb" else None
+    if env is None:
+        from vital_jax.envs import env_preset, make_env
+        env = make_env(task, env_preset("cpu"), 1)
+    act = jax.jit(experts.make_expert(env))
+    rng = np.random.default_rng(0)
+    shift = np.array([0.002, -0.0015, 0.001, 0.02])  # m and rad
+    for phase in range(5 if task == "card" else 4):
+        obs = {"tactile": jnp.asarray(rng.normal(0, 30, 15), jnp.float32),
+               "privileged": {"tool_pos": jnp.asarray([0.001, -0.002, 0.04 + 0.005 * phase], jnp.float32),
+                              "goal_pos": jnp.asarray([0.0005, 0.0003, 0.013], jnp.float32),
+                              "goal_yaw": jnp.float32(0.01), "ee_pose": jnp.asarray([0.0, 0.0, 0.14, 0.02])}}
+        state = experts.init(jax.random.PRNGKey(phase)).replace(phase=jnp.int32(phase), timer=jnp.int32(7),
+                                                                  anchor=jnp.asarray([0.001, 0.0, 0.141]))
+        moved = {**obs, "privileged": {**obs["privileged"],
+                                        "goal_pos": obs["privileged"]["goal_pos"] + jnp.asarray(shift[:3]),
+                                        "goal_yaw": obs["privileged"]["goal_yaw"] + shift[3]}}
+        compensated = state.replace(estimate_error=state.estimate_error - jnp.asarray(shift, jnp.float32))
+        action, after = act(obs, state)
+        action_moved, after_moved = act(moved, compensated)
+        np.testing.assert_allclose(np.asarray(action), np.asarray(action_moved), atol=1e-6)
+        assert int(after.phase) == int(after_moved.phase)
+        if phase == 0:  # and the estimate matters: aiming by eye, the uncompensated state acts differently
+            assert not np.allclose(np.asarray(act(moved, state)[0]), np.asarray(action), atol=1e-6)
