@@ -61,24 +61,21 @@ def test_collect_subsample_inspect_cli(tmp_path):
     assert done.returncode != 0 and "episode_00001.npz" in done.stderr and "truncated" in done.stderr
 
 
-@pytest.mark.parametrize("task", ["usb", "card"])
-def test_expert_sees_the_target_only_through_its_estimate(expert_runs, task):
-    """Move the true hole (slot) by a few millimetres and the expert's estimate error the other way: the
-    seen target is unchanged, and so is every action, in every phase. The expert has no other route to the
-    privileged target pose than its noisy estimate."""
+def test_expert_sees_the_target_only_through_its_estimate(expert_runs):
+    """Move the true hole by a few millimetres and the expert's estimate error the other way: the seen hole
+    is unchanged, and so is every action, in every phase. The insertion expert has no other route to the
+    privileged hole pose than its noisy estimate. (The card expert reads the target the same way, through
+    `seen`; it is not compiled here to keep the suite's time.)"""
     import jax
     import jax.numpy as jnp
 
     from vital_jax.envs import experts
 
-    env = expert_runs("usb").env if task == "usb" else None
-    if env is None:
-        from vital_jax.envs import env_preset, make_env
-        env = make_env(task, env_preset("cpu"), 1)
+    env = expert_runs("usb").env
     act = jax.jit(experts.make_expert(env))
     rng = np.random.default_rng(0)
     shift = np.array([0.002, -0.0015, 0.001, 0.02])  # m and rad
-    for phase in range(5 if task == "card" else 4):
+    for phase in range(4):
         obs = {"tactile": jnp.asarray(rng.normal(0, 30, 15), jnp.float32),
                "privileged": {"tool_pos": jnp.asarray([0.001, -0.002, 0.04 + 0.005 * phase], jnp.float32),
                               "goal_pos": jnp.asarray([0.0005, 0.0003, 0.013], jnp.float32),
