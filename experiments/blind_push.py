@@ -75,8 +75,7 @@ def make_scans(env, offsets_xy: np.ndarray):
         """(4,): heading-frame step of the tool point towards the cell's point above the entrance, the hand's
         yaw to the hole's."""
         tool, goal, yaw = p["tool_pos"], p["goal_pos"], p["ee_pose"][3]
-        turn = jnp.array([[jnp.cos(p["goal_yaw"]), -jnp.sin(p["goal_yaw"])], [jnp.sin(p["goal_yaw"]), jnp.cos(p["goal_yaw"])]])
-        off = turn @ offset  # the cell's offset is in the hole's frame
+        off = spaces.heading_to_world(offset[0], offset[1], p["goal_yaw"])  # the cell's offset is in the hole's frame
         error = jnp.array([goal[0] + off[0], goal[1] + off[1], goal[2] + depth + HOVER]) - tool
         dx, dy = spaces.world_to_heading(error[0], error[1], yaw)
         return jnp.clip(GAIN * jnp.stack([dx, dy, error[2], p["goal_yaw"] - yaw]), -limit, limit)
@@ -105,8 +104,7 @@ def align(env, align_scan, state, offsets_xy: np.ndarray):
         state = align_scan(state)
         p = jax.device_get(state.obs["privileged"])
         world = p["tool_pos"][:, :2] - p["goal_pos"][:, :2]
-        c, s = np.cos(p["goal_yaw"]), np.sin(p["goal_yaw"])
-        applied = np.stack([c * world[:, 0] + s * world[:, 1], -s * world[:, 0] + c * world[:, 1]], axis=1)
+        applied = np.stack(spaces.world_to_heading(world[:, 0], world[:, 1], p["goal_yaw"]), axis=1)
         miss = np.linalg.norm(applied - offsets_xy, axis=1)
         entrance = p["goal_pos"][:, 2] + env.task.depth
         height, yaw = p["tool_pos"][:, 2] - entrance, np.abs(p["ee_pose"][:, 3] - p["goal_yaw"])
