@@ -1,6 +1,6 @@
 """Throughput of the simulated worlds: control steps per second, and where the time goes.
 
-For each physics backend (`impl`: "warp", "jax"), batch size and wrist-image resolution this builds the env
+For each physics backend (`impl`: "native", "warp", "jax"), batch size and wrist-image resolution this builds the env
 once, jit-compiles `Batched(env).reset` / `.step`, and measures
 
   * compile_s: wall time of the first reset plus the first step (mostly compilation),
@@ -8,13 +8,14 @@ once, jit-compiles `Batched(env).reset` / `.step`, and measures
     action (a slow downward move of the hand, nothing else), waiting for the observation after the last one.
 
 Rows with resolution 0 time the same steps without the camera: `jax.vmap(env.step)` does physics, tactile
-and reward only, so the gap to the rendered rows is the cost of rendering. Rows with backend "native" run
-the same MJCF in MuJoCo C, physics alone, with the same control sequence: a plain `mujoco.mj_step` loop on
-one MjData, and `mujoco.rollout` over a batch of 64 with 2 threads. A "matmul" record gives this machine's
+and reward only, so the gap to the rendered rows is the cost of rendering. Rows with backend "mujoco_c" run
+the same MJCF in plain MuJoCo C, physics alone, with the same control sequence and no env around it (the
+ceiling the "native" backend is measured against): an `mujoco.mj_step` loop on one MjData, and
+`mujoco.rollout` over a batch of 64 with 2 threads. A "matmul" record gives this machine's
 fp32 peak (a 2048^3 jit-compiled matmul, best of a few) to quote the throughput against.
 
     experiments/bench_env.py --task usb --json runs/usb/bench_env.json [--batches 1 16 64]
-        [--resolutions 64 128] [--impls warp jax] [--steps 50] [--control-hz 6]
+        [--resolutions 64 128] [--impls native warp jax] [--steps 50] [--control-hz 6]
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def fixed_action(env) -> np.ndarray:
 
 
 def bench_mjx(env, num_steps: int, render: bool):
-    """Times one MJX env over its env.num_worlds worlds; returns (the last state, a partial record)."""
+    """Times one env over its env.num_worlds worlds; returns (the last state, a partial record)."""
     if render:
         batched = Batched(env)
         reset, step = jax.jit(batched.reset), jax.jit(batched.step)
@@ -77,8 +78,8 @@ def bench_mjx(env, num_steps: int, render: bool):
                    "steps_per_s": n * num_steps / seconds}
 
 
-def bench_native(env, state, num_steps: int) -> list[dict]:
-    """MuJoCo C on env.mj_model from world 0 of an MJX `state`, with the control sequence of `fixed_action`."""
+def bench_mujoco_c(env, state, num_steps: int) -> list[dict]:
+    """Plain MuJoCo C on env.mj_model from world 0 of `state`, with the control sequence of `fixed_action`."""
     m, substeps = env.mj_model, env.substeps
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:], d.ctrl[:] = (np.asarray(x[0]) for x in (state.data.qpos, state.data.qvel, state.data.ctrl))
@@ -99,9 +100,9 @@ def bench_native(env, state, num_steps: int) -> list[dict]:
     with mujoco.rollout.Rollout(nthread=NATIVE_THREADS) as pool:
         datas = [mujoco.MjData(m) for _ in range(NATIVE_THREADS)]
         _, rollout_s = timed(pool.rollout, m, datas, np.tile(start, (NATIVE_BATCH, 1)), controls[None])
-    return [{"backend": "native", "mode": "mj_step loop", "batch": 1, "resolution": 0, "compile_s": None,
+    return [{"backend": "mujoco_c", "mode": "mj_step loop", "batch": 1, "resolution": 0, "compile_s": None,
              "steps_per_s": num_steps / loop_s, "threads": 1},
-            {"backend": "native", "mode": "rollout", "batch": NATIVE_BATCH, "resolution": 0, "compile_s": None,
+            {"backend": "mujoco_c", "mode": "rollout", "batch": NATIVE_BATCH, "resolution": 0, "compile_s": None,
              "steps_per_s": NATIVE_BATCH * num_steps / rollout_s, "threads": NATIVE_THREADS}]
 
 
@@ -117,7 +118,8 @@ def main():
     parser.add_argument("--json", required=True, help="output file: a JSON list of records")
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64])
     parser.add_argument("--resolutions", type=int, nargs="+", default=[64, 128], help="wrist image side, pixels")
-    parser.add_argument("--impls", nargs="+", default=["warp", "jax"], choices=["warp", "jax"])
+    parser.add_argument("--impls", nargs="+", default=["native", "warp", "jax"],
+                        choices=["native", "warp", "jax"])
     parser.add_argument("--steps", type=int, default=50, help="timed control steps per configuration")
     parser.add_argument("--control-hz", type=float, default=6.0)
     args = parser.parse_args()
@@ -141,9 +143,9 @@ def main():
                 env = make_env(args.task, config, batch)
                 state, record = bench_mjx(env, args.steps, render=res > 0)
                 add(record, env.substeps)
-                if not any(r["backend"] == "native" for r in records):
-                    for native in bench_native(env, state, args.steps):
-                        add(native, env.substeps)
+                if not any(r["backend"] == "mujoco_c" for r in records):
+                    for reference in bench_mujoco_c(env, state, args.steps):
+                        add(reference, env.substeps)
                 del env, state
                 gc.collect()
                 jax.clear_caches()

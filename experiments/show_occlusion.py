@@ -22,7 +22,6 @@ import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from show import frame_picture
 
@@ -36,7 +35,7 @@ def placed(env, state, height: float, offset: float):
     p = state.obs["privileged"]
     entrance = p["goal_pos"][0] + jnp.array([offset, 0.0, env.task.depth + height])
     qpos = state.data.qpos.at[:, env._hand_qadr[:3]].add(entrance - p["tool_pos"][0])
-    return jax.vmap(lambda d: mjx.forward(env.mjx_model, d))(state.data.replace(qpos=qpos))
+    return jax.vmap(env.forward)(state.data.replace(qpos=qpos))
 
 
 def hole_pixels(env, data, depth: np.ndarray) -> int:

@@ -34,6 +34,7 @@ from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
 wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+from vital_jax.envs.native import NativePhysics
 from vital_jax.envs.settings import FAR_START, Setting, get_setting
 from vital_jax.envs.tasks import Task
 from vital_jax.envs.world import HIDDEN, build_model, fixture_bodies, semantic_table
@@ -41,6 +42,7 @@ from vital_jax.envs.world import HIDDEN, build_model, fixture_bodies, semantic_t
 HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
 SKIN_JOINTS = tuple(f"hand/{name}" for name in tactile.SKIN_JOINTS)
 FINGER_JOINTS = ("hand/left_finger", "hand/right_finger")
+IMPLS = ("warp", "jax", "native")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +50,9 @@ class EnvConfig:
     """Everything that shapes a world. Fresh instances come from `env_preset`; override with `replace`.
 
     Attributes:
-      impl: MJX physics backend, "warp" (default: faster here and closest to MuJoCo C) or "jax".
+      impl: physics backend: "warp" (MJX on MuJoCo Warp; the default, and the path for accelerators), "jax"
+        (MJX in pure JAX) or "native" (MuJoCo C on every CPU core through a callback, `native.py`: the
+        fastest on a CPU, README "Throughput").
       image_size: side of the square wrist images, pixels.
       third_person_size: side of the square third-person RGB-D images, pixels; 0 renders none.
       render_depth: also return `wrist_depth` (metres along the optical axis).
@@ -92,12 +96,20 @@ class EnvConfig:
 
 
 def env_preset(name: str) -> EnvConfig:
-    """Returns a fresh EnvConfig: "cpu" (64 px wrist images) or "paper" (128 px, as in the paper)."""
+    """Returns a fresh EnvConfig: "cpu" (64 px wrist images, MuJoCo C physics: the fastest backend on a CPU,
+    README "Throughput") or "paper" (128 px, as in the paper, MJX-Warp: the accelerator path)."""
     if name == "cpu":
-        return EnvConfig(image_size=64)
+        return EnvConfig(impl="native", image_size=64)
     if name == "paper":
         return EnvConfig(image_size=128)
     raise ValueError(f"unknown env preset {name!r}; known: cpu, paper")
+
+
+def move_target(target, measured, delta, lead, low, high, xp):
+    """The hand's Cartesian target (x, y, z, yaw; world frame) moved by `delta`, kept within `lead` of the
+    `measured` hand (anti-windup) and inside [low, high] (the workspace). `xp` is jax.numpy (MJX, traced) or
+    numpy (the native backend's host loop): one controller for every backend."""
+    return xp.clip(xp.clip(target + delta, measured - lead, measured + lead), low, high)
 
 
 @struct.dataclass
@@ -122,8 +134,8 @@ class VisuotactileEnv:
     """A task's world on MJX. `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
 
     def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1, setting: Setting | None = None):
-        if config.impl not in ("jax", "warp"):
-            raise ValueError(f"EnvConfig.impl must be 'jax' or 'warp', got {config.impl!r}")
+        if config.impl not in IMPLS:
+            raise ValueError(f"EnvConfig.impl must be one of {IMPLS}, got {config.impl!r}")
         self.setting = setting or get_setting("in_domain")
         self.task = dataclasses.replace(task, world=dataclasses.replace(task.world, scenes=self.setting.scenes))
         self.config, self.num_worlds = config, num_worlds
@@ -148,12 +160,23 @@ class VisuotactileEnv:
         self._init_qpos = jnp.asarray(self._rest.qpos)
         # From the task's start site to the ee site at rest (hand at yaw 0), m.
         self._start_site_to_ee = self._rest.site_xpos[self._ee_site] - self._site_or_body_pos(task.start_site)
-        self.mjx_model = mjx.put_model(m, impl=config.impl)
-        if config.impl == "warp":
+        self._lead = np.array([config.max_lead] * 3 + [config.max_yaw_lead])
+        self._target_low = np.array([*config.workspace_low, -np.pi])
+        self._target_high = np.array([*config.workspace_high, np.pi])
+        self._joint_offset = np.array([*self._hand_origin, 0.0])
+        self.native = None
+        if config.impl == "native":
+            self.native = NativePhysics(
+                m, substeps=self.substeps, joint_offset=self._joint_offset, ee_site=self._ee_site,
+                yaw_qadr=int(self._hand_qadr[3]),
+                controller=lambda target, measured, delta: move_target(
+                    target, measured, delta, self._lead, self._target_low, self._target_high, np))
+        self.mjx_model = mjx.put_model(m, impl="warp" if config.impl == "native" else config.impl)
+        if config.impl != "jax":
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
             self.mjx_model = self.mjx_model.tree_replace(
                 {"opt._impl.warn_overflow": int(OverflowType.ALL) & ~int(OverflowType.ITERATIONS)})
-        self._render_model = self.mjx_model if config.impl == "warp" else mjx.put_model(m, impl="warp")
+        self._render_model = self.mjx_model
         # Observation prefix and image side of each rendered camera.
         self._cameras = {"hand/wrist": ("wrist", config.image_size)}
         if config.third_person_size > 0:
@@ -248,8 +271,7 @@ class VisuotactileEnv:
         ee_target = jnp.concatenate([ee, yaw[None]])
         qpos = self._init_qpos.at[self._hand_qadr].set(self._joint_targets(ee_target))
         data = self._make_data(qpos, ee_target)
-        data = self._place_scene(data, target, k_scene)
-        data = mjx.forward(self.mjx_model, data)
+        data = self.forward(self._place_scene(data, target, k_scene))
         drift = jnp.zeros(spaces.TACTILE_DIM, jnp.float32)
         skin = qpos[self._skin_qadr]
         readings = jax.vmap(lambda k: tactile.read(k, skin, drift, self.config.tactile))(
@@ -283,11 +305,15 @@ class VisuotactileEnv:
             # As a Cartesian controller interpolates its setpoint: the target moves by an equal share of the
             # delta each physics step, never leading the measured hand by more than the lead (anti-windup).
             data, target = carry
-            target = self._move_target(target, data, world_delta / self.substeps)
+            target = move_target(target, self.ee_pose(data), world_delta / self.substeps, self._lead,
+                                 self._target_low, self._target_high, jnp)
             data = data.replace(ctrl=data.ctrl.at[:4].set(self._joint_targets(target)))
             return mjx.step(self.mjx_model, data), target
 
-        data, ee_target = jax.lax.fori_loop(0, self.substeps, substep, (state.data.replace(ctrl=ctrl), target))
+        if self.native is not None:  # the same controller and steps, in MuJoCo C (native.py)
+            data, ee_target = self.native.control_step(state.data.replace(ctrl=ctrl), target, world_delta)
+        else:
+            data, ee_target = jax.lax.fori_loop(0, self.substeps, substep, (state.data.replace(ctrl=ctrl), target))
         diverged = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.abs(data.qvel) < c.max_qvel))
         data = data.where(diverged, state.data)
         rng, k_drift, k_obs = jax.random.split(state.info["rng"], 3)
@@ -300,8 +326,14 @@ class VisuotactileEnv:
 
     # ---- pieces ---------------------------------------------------------------------------------------------
 
-    def _make_data(self, qpos: jax.Array, ee_target: jax.Array) -> mjx.Data:
-        if self.config.impl == "warp":
+    def forward(self, data):
+        """data with the frames (body, geom, site, camera poses) of its state, on the env's backend."""
+        return self.native.forward(data) if self.native is not None else mjx.forward(self.mjx_model, data)
+
+    def _make_data(self, qpos: jax.Array, ee_target: jax.Array):
+        if self.native is not None:
+            data = self.native.make_data(self._rest)
+        elif self.config.impl == "warp":
             contacts = self.config.naconmax_per_world or 12 * self.mj_model.npair
             njmax = self.config.njmax or 4 * contacts + 2 * self.mj_model.njnt + 8 * self.mj_model.neq
             data = mjx.make_data(self.mj_model, impl="warp", naconmax=contacts * self.num_worlds, njmax=njmax)
@@ -346,22 +378,11 @@ class VisuotactileEnv:
 
     def _joint_targets(self, ee_target: jax.Array) -> jax.Array:
         """Hand joint targets from an EE target (x, y, z, yaw) in the world frame."""
-        return ee_target - jnp.concatenate([jnp.asarray(self._hand_origin), jnp.zeros(1)])
+        return ee_target - jnp.asarray(self._joint_offset)
 
     def ee_pose(self, data: mjx.Data) -> jax.Array:
         """Measured EE pose (x, y, z in m, yaw in rad), world frame."""
         return jnp.concatenate([data.site_xpos[self._ee_site], data.qpos[self._hand_qadr[3:]]])
-
-    def _move_target(self, ee_target: jax.Array, data: mjx.Data, world_delta: jax.Array) -> jax.Array:
-        """Moves the Cartesian target (x, y, z, yaw; world frame) by `world_delta`, keeping it within the
-        leads of the measured hand and inside the workspace."""
-        c = self.config
-        measured = self.ee_pose(data)
-        lead = jnp.array([c.max_lead] * 3 + [c.max_yaw_lead])
-        target = jnp.clip(ee_target + world_delta, measured - lead, measured + lead)
-        low = jnp.concatenate([jnp.asarray(c.workspace_low), jnp.array([-jnp.pi])])
-        high = jnp.concatenate([jnp.asarray(c.workspace_high), jnp.array([jnp.pi])])
-        return jnp.clip(target, low, high)
 
     def _score(self, state: State, rng: jax.Array) -> State:
         """Reads the skin and the privileged poses, and scores the state (the cameras come from `render`)."""

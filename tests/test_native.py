@@ -1,0 +1,101 @@
+"""The native backend (MuJoCo C through a callback, vital_jax/envs/native.py) against MJX-Warp through the same
+env contract: a scripted insertion that lands on the rim, slides over the hole and pushes home."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vital_jax import spaces
+from vital_jax.envs import Batched, env_preset, make_env
+
+HZ, SIZE = 30.0, 16
+RIM = 0.0009  # m off the hole's axis: more than usb's 0.4 mm clearance, so the plug lands on the rim
+# (seconds, lateral offset in the hole's frame (m), height of the tool point above the entrance (m))
+SCRIPT = ((2.0, RIM, 0.003), (0.7, RIM, -0.004), (0.5, 0.0, -0.004), (1.0, 0.0, -0.02))
+
+
+def _run(impl: str):
+    """Tool-point trajectory (steps, worlds, 3) and per-step success of the script on `impl`; world 0 is off
+    along the hole's x, world 1 along its y."""
+    config = dataclasses.replace(env_preset("cpu"), impl=impl, image_size=SIZE, control_hz=HZ, render_depth=False)
+    env = Batched(make_env("usb", config, 2))
+    limit = jnp.asarray(spaces.step_limits(config.max_speed, config.max_yaw_speed, HZ), jnp.float32)
+    directions = jnp.array([[1.0, 0.0], [0.0, 1.0]])
+
+    def act(p, direction, offset, height):
+        off = spaces.heading_to_world(*(offset * direction), p["goal_yaw"])
+        goal = p["goal_pos"] + jnp.array([off[0], off[1], env.task.depth + height])
+        error = goal - p["tool_pos"]
+        dx, dy = spaces.world_to_heading(error[0], error[1], p["ee_pose"][3])
+        return jnp.clip(jnp.stack([0.5 * dx, 0.5 * dy, 0.5 * error[2], p["goal_yaw"] - p["ee_pose"][3]]), -limit,
+                        limit)
+
+    @jax.jit
+    def step(state, offset, height):
+        actions = jax.vmap(act, in_axes=(0, 0, None, None))(state.obs["privileged"], directions, offset, height)
+        state = env.step(state, actions)
+        return state, (state.obs["privileged"]["tool_pos"], state.metrics["success"])
+
+    state = jax.jit(env.reset)(jnp.tile(jax.random.PRNGKey(3), (2, 1)))
+    path, success = [], []
+    for seconds, offset, height in SCRIPT:
+        for _ in range(int(seconds * HZ)):
+            state, (tool, done) = step(state, offset, height)
+            path.append(np.asarray(tool))
+            success.append(np.asarray(done))
+    return np.array(path), np.array(success), env
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {impl: _run(impl) for impl in ("native", "warp")}
+
+
+def test_native_matches_warp_on_a_rim_landing_insertion(runs):
+    """Both backends hold the plug on the rim while it is off the axis, drop it into the port at the same
+    control step once the script slides it over the axis, and seat it at the same step; away from the drop
+    the tool point's paths agree within 1 mm at every control step. The drop is abrupt (6 mm in one 33 ms step),
+    so positions at it measure its timing within the step, which is checked on its own (as in test_physics)."""
+    (native, native_ok, env), (warp, warp_ok, _) = runs["native"], runs["warp"]
+    entrance = env.task.depth  # the tool point's height above the goal (the hole's bottom) at the entrance
+    on_rim = slice(int(2.4 * HZ), int(2.7 * HZ))  # pressing down while off the axis
+    drops = []
+    for path in (native, warp):
+        goal_z = path[-1, :, 2]  # seated at the end: the bottom
+        # Held at the entrance (the tool point within 1.5 mm of it: the plug tips about the rim's edge into the
+        # 12 mm deep port, but does not drop in) until the script slides it over the axis.
+        assert np.all(path[on_rim, :, 2] > goal_z + entrance - 0.0015), "fell in while off the axis"
+        drops.append(np.argmax(path[:, :, 2] < goal_z + entrance - 0.002, axis=0))
+    assert np.all(np.abs(drops[0] - drops[1]) <= 1), f"drop steps native {drops[0]}, MJX-Warp {drops[1]}"
+    assert native_ok[-1].all() and warp_ok[-1].all(), "the script seats on both backends"
+    assert np.all(np.abs(native_ok.argmax(0) - warp_ok.argmax(0)) <= 1), "success at the same step"
+    error = np.linalg.norm(native - warp, axis=-1)
+    steps = np.arange(len(error))[:, None]
+    at_drop = np.abs(steps - np.minimum(*drops)) <= 1
+    away = np.where(at_drop, 0.0, error)
+    print(f"native vs MJX-Warp: drops at {drops[0]} / {drops[1]}, worst {1e3 * away.max():.3f} mm away from the "
+          f"drop, final {1e3 * error[-1].max():.3f} mm")
+    assert away.max() < 0.001, f"native strays {1e3 * away.max():.2f} mm from MJX-Warp"
+    assert error[-1].max() < 0.001
+
+
+def test_native_step_is_pure(runs):
+    """A state stepped twice gives the same result bit for bit, whatever the scratch MjData held in between
+    (another state's step), and the frames that come back are the state's: the ee site is where the hand's
+    slides put it."""
+    _, _, env = runs["native"]
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    a, b = reset(jnp.tile(jax.random.PRNGKey(0), (2, 1))), reset(jnp.tile(jax.random.PRNGKey(1), (2, 1)))
+    hand = np.asarray(a.data.qpos[:, env._hand_qadr[:3]]) + env._hand_origin
+    np.testing.assert_allclose(np.asarray(a.data.site_xpos[:, env._ee_site]), hand, atol=1e-6)
+    down = jnp.zeros((2, 4)).at[:, 2].set(-0.002)
+    first = jax.device_get(step(a, down))
+    step(b, -down)
+    again = jax.device_get(step(a, down))
+    for x, y in zip(jax.tree.leaves(first), jax.tree.leaves(again)):
+        np.testing.assert_array_equal(x, y)
