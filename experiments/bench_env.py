@@ -73,7 +73,7 @@ def bench_mjx(env, num_steps: int, render: bool):
     state, reset_s = timed(reset, jax.random.split(jax.random.key(0), n))
     state, step_s = timed(step, state, actions)
     state, seconds = timed(repeated(lambda s: step(s, actions), num_steps), state)
-    return state, {"backend": env.config.impl, "mode": "render" if render else "physics", "batch": n,
+    return state, {"backend": env.impl, "mode": "render" if render else "physics", "batch": n,
                    "resolution": env.config.image_size if render else 0, "compile_s": reset_s + step_s,
                    "steps_per_s": n * num_steps / seconds}
 

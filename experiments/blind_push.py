@@ -53,7 +53,7 @@ ALIGN_TOL, HEIGHT_TOL, YAW_TOL = 0.05e-3, 0.2e-3, 1e-3  # m laterally, m in heig
 
 def push_config():
     """The EnvConfig of the benchmark: the cpu preset at 30 Hz with small images (they are not read)."""
-    return dataclasses.replace(env_preset("cpu"), control_hz=CONTROL_HZ, image_size=IMAGE_SIZE, render_depth=False)
+    return dataclasses.replace(env_preset("cpu"), control_hz=CONTROL_HZ, image_size=IMAGE_SIZE)
 
 
 def grid(offsets_mm, directions_deg) -> tuple[list[tuple[float, float]], np.ndarray]:

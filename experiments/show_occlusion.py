@@ -14,6 +14,7 @@ floor site; the count is compared with the same pose and the tool 30 mm higher (
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from common import setup_logging
@@ -67,7 +68,7 @@ def main():
     log = setup_logging()
     rows, record = [], {"heights_m": args.heights, "offset_m": args.offset, "preset": args.preset, "tasks": {}}
     for task in args.tasks:
-        env = Batched(make_env(task, env_preset(args.preset), 1))
+        env = Batched(make_env(task, dataclasses.replace(env_preset(args.preset), render_depth=True), 1))
         state = env.reset(jax.random.split(jax.random.key(args.seed), 1))
         frames, counts = [], []
         for height in args.heights:

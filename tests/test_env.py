@@ -23,7 +23,7 @@ def test_observation_spec(usb, first):
     obs = first.obs
     assert obs["wrist_rgb"].shape == (TEST_WORLDS, TEST_IMAGE, TEST_IMAGE, 3) and obs["wrist_rgb"].dtype == jnp.uint8
     assert obs["wrist_seg"].shape == (TEST_WORLDS, TEST_IMAGE, TEST_IMAGE) and obs["wrist_seg"].dtype == jnp.int32
-    assert obs["wrist_depth"].shape == (TEST_WORLDS, TEST_IMAGE, TEST_IMAGE)
+    assert "wrist_depth" not in obs  # rendered only when asked (EnvConfig.render_depth): no policy reads it
     assert obs["tactile"].shape == (TEST_WORLDS, 15) and obs["tactile"].dtype == jnp.float32
     assert set(obs["privileged"]) == {"tool_pos", "tool_quat", "goal_pos", "target_pos", "ee_pose", "tool_vel",
                                       "tip_errors", "goal_yaw"}

@@ -22,7 +22,7 @@ SCRIPT = ((2.0, RIM, 0.003), (0.7, RIM, -0.004), (0.5, 0.0, -0.004), (1.0, 0.0, 
 def _run(impl: str):
     """Tool-point trajectory (steps, worlds, 3) and per-step success of the script on `impl`; world 0 is off
     along the hole's x, world 1 along its y."""
-    config = dataclasses.replace(env_preset("cpu"), impl=impl, image_size=SIZE, control_hz=HZ, render_depth=False)
+    config = dataclasses.replace(env_preset("cpu"), impl=impl, image_size=SIZE, control_hz=HZ)
     env = Batched(make_env("usb", config, 2))
     limit = jnp.asarray(spaces.step_limits(config.max_speed, config.max_yaw_speed, HZ), jnp.float32)
     directions = jnp.array([[1.0, 0.0], [0.0, 1.0]])
@@ -99,3 +99,15 @@ def test_native_step_is_pure(runs):
     again = jax.device_get(step(a, down))
     for x, y in zip(jax.tree.leaves(first), jax.tree.leaves(again)):
         np.testing.assert_array_equal(x, y)
+
+
+def test_auto_backend_is_native_except_where_c_is_unfaithful():
+    """The cpu preset's "auto" is MuJoCo C for every task but card, which MuJoCo C's box-box collision kicks out
+    of its slot at the read head (see NATIVE_UNSUITED); asking for native there is refused with the reason."""
+    from vital_jax.envs.core import NATIVE_UNSUITED, resolve_impl
+    assert env_preset("cpu").impl == "auto" and env_preset("paper").impl == "warp"
+    assert {t: resolve_impl("auto", t) for t in ("usb", "plug", "key", "card", "pick")} == {
+        "usb": "native", "plug": "native", "key": "native", "card": "warp", "pick": "native"}
+    with pytest.raises(ValueError, match="box-box"):
+        resolve_impl("native", "card")
+    assert set(NATIVE_UNSUITED) == {"card"}

@@ -69,6 +69,7 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     """One iteration in the run's own worlds (the same env object: its compiled iteration is reused)."""
     frozen, config = _frozen(runs.root / "rl")
     env = rl_env("pick", config, runs.rl_config.num_worlds)
+    assert env.impl == "native"  # the cpu preset's backend for pick: the compiled iteration steps MuJoCo C
     carry = online.start(env, frozen, jax.random.PRNGKey(1))
     model = frozen.bc_config.model
     rl_state = residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim, model.action_dim)

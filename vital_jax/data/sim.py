@@ -18,7 +18,7 @@ def sim_metadata(env: VisuotactileEnv, setting: str, background: str | None = No
     c = env.config
     low, high = action_bounds(c.max_speed, c.max_yaw_speed, c.control_hz, env.action_size)
     return {"task": env.task.name, "setting": setting, "background": background,
-            "source": {"kind": "simulator", "impl": c.impl}, "env": config_io.to_dict(c),
+            "source": {"kind": "simulator", "impl": env.impl}, "env": config_io.to_dict(c),
             "control_hz": c.control_hz, "image_size": c.image_size, "wrist_intrinsics": env.intrinsics(),
             **action_spec(env.action_size), "action_low": low.tolist(), "action_high": high.tolist(),
             "tactile_dim": TACTILE_DIM, "tactile_units": TACTILE_UNITS,

@@ -1,4 +1,5 @@
-"""Simulated visuotactile worlds on MJX: tasks, the hand, the AnySkin model, the wrist camera, experts."""
+"""Simulated visuotactile worlds (MuJoCo C through a callback, or MJX): tasks, the hand, the AnySkin model,
+the wrist camera, experts."""
 
 from vital_jax.envs.core import EnvConfig, State, VisuotactileEnv, env_preset
 from vital_jax.envs.settings import SETTINGS, get_setting

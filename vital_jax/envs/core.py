@@ -42,7 +42,25 @@ from vital_jax.envs.world import HIDDEN, build_model, fixture_bodies, semantic_t
 HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
 SKIN_JOINTS = tuple(f"hand/{name}" for name in tactile.SKIN_JOINTS)
 FINGER_JOINTS = ("hand/left_finger", "hand/right_finger")
-IMPLS = ("warp", "jax", "native")
+IMPLS = ("auto", "native", "warp", "jax")
+# Tasks whose world MuJoCo C does not simulate faithfully, so "auto" runs them on MJX-Warp and "native" refuses.
+NATIVE_UNSUITED = {
+    "card": "MuJoCo C's box-box collision kicks the 0.76 mm card millimetres sideways in the physics step its "
+            "trailing end passes the slot walls' centre (the read head), so a swipe never reads; MJX-Warp does "
+            "not (README, 'Physics')",
+}
+
+
+def resolve_impl(impl: str, task: str) -> str:
+    """The physics backend `impl` means for `task`: "auto" is "native" (MuJoCo C, the fastest on a CPU) except
+    for the tasks in NATIVE_UNSUITED, which run on "warp"."""
+    if impl not in IMPLS:
+        raise ValueError(f"EnvConfig.impl must be one of {IMPLS}, got {impl!r}")
+    if impl == "auto":
+        return "warp" if task in NATIVE_UNSUITED else "native"
+    if impl == "native" and task in NATIVE_UNSUITED:
+        raise ValueError(f"impl='native' cannot run task {task!r}: {NATIVE_UNSUITED[task]}; use 'auto' or 'warp'")
+    return impl
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,11 +69,13 @@ class EnvConfig:
 
     Attributes:
       impl: physics backend: "warp" (MJX on MuJoCo Warp; the default, and the path for accelerators), "jax"
-        (MJX in pure JAX) or "native" (MuJoCo C on every CPU core through a callback, `native.py`: the
-        fastest on a CPU, README "Throughput").
+        (MJX in pure JAX), "native" (MuJoCo C on every CPU core through a callback, `native.py`: the
+        fastest on a CPU, README "Throughput") or "auto" (the `cpu` preset: native, but Warp for the tasks
+        in NATIVE_UNSUITED). `VisuotactileEnv.impl` is the backend it resolved to.
       image_size: side of the square wrist images, pixels.
       third_person_size: side of the square third-person RGB-D images, pixels; 0 renders none.
-      render_depth: also return `wrist_depth` (metres along the optical axis).
+      render_depth: also return `wrist_depth` (metres along the optical axis). Off by default: no policy reads
+        it. The third-person camera is RGB-D whenever it is on (the localiser deprojects its pixels).
       control_hz: control rate; 6 for policies (as on the robot), 30 for experts.
       max_speed: largest end-effector speed an action may ask for, m/s per axis; the per-step maximum
         translation is max_speed / control_hz (`vital_jax.spaces.step_limits`).
@@ -77,7 +97,7 @@ class EnvConfig:
     impl: str = "warp"
     image_size: int = 128
     third_person_size: int = 0
-    render_depth: bool = True
+    render_depth: bool = False
     control_hz: float = 6.0
     max_speed: float = 0.06
     max_yaw_speed: float = 0.5
@@ -96,10 +116,10 @@ class EnvConfig:
 
 
 def env_preset(name: str) -> EnvConfig:
-    """Returns a fresh EnvConfig: "cpu" (64 px wrist images, MuJoCo C physics: the fastest backend on a CPU,
-    README "Throughput") or "paper" (128 px, as in the paper, MJX-Warp: the accelerator path)."""
+    """Returns a fresh EnvConfig: "cpu" (64 px wrist images, MuJoCo C physics where it is faithful: the fastest
+    backend on a CPU, README "Throughput"; `resolve_impl`) or "paper" (128 px, as in the paper, MJX-Warp: the accelerator path)."""
     if name == "cpu":
-        return EnvConfig(impl="native", image_size=64)
+        return EnvConfig(impl="auto", image_size=64)
     if name == "paper":
         return EnvConfig(image_size=128)
     raise ValueError(f"unknown env preset {name!r}; known: cpu, paper")
@@ -134,8 +154,7 @@ class VisuotactileEnv:
     """A task's world on MJX. `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
 
     def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1, setting: Setting | None = None):
-        if config.impl not in IMPLS:
-            raise ValueError(f"EnvConfig.impl must be one of {IMPLS}, got {config.impl!r}")
+        self.impl = resolve_impl(config.impl, task.name)
         self.setting = setting or get_setting("in_domain")
         self.task = dataclasses.replace(task, world=dataclasses.replace(task.world, scenes=self.setting.scenes))
         self.config, self.num_worlds = config, num_worlds
@@ -165,14 +184,14 @@ class VisuotactileEnv:
         self._target_high = np.array([*config.workspace_high, np.pi])
         self._joint_offset = np.array([*self._hand_origin, 0.0])
         self.native = None
-        if config.impl == "native":
+        if self.impl == "native":
             self.native = NativePhysics(
                 m, substeps=self.substeps, joint_offset=self._joint_offset, ee_site=self._ee_site,
                 yaw_qadr=int(self._hand_qadr[3]),
                 controller=lambda target, measured, delta: move_target(
                     target, measured, delta, self._lead, self._target_low, self._target_high, np))
-        self.mjx_model = mjx.put_model(m, impl="warp" if config.impl == "native" else config.impl)
-        if config.impl != "jax":
+        self.mjx_model = mjx.put_model(m, impl="warp" if self.impl == "native" else self.impl)
+        if self.impl != "jax":
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
             self.mjx_model = self.mjx_model.tree_replace(
                 {"opt._impl.warn_overflow": int(OverflowType.ALL) & ~int(OverflowType.ITERATIONS)})
@@ -184,8 +203,8 @@ class VisuotactileEnv:
         active = [m.camera(i).name for i in range(m.ncam) if m.camera(i).name in self._cameras]  # model order
         sizes = [self._cameras[name][1] for name in active]
         self._render_context = mjx.create_render_context(
-            mjm=m, nworld=num_worlds, cam_res=[(size, size) for size in sizes], use_textures=True,
-            use_shadows=False, render_rgb=True, render_depth=config.render_depth, render_seg=True,
+            mjm=m, nworld=num_worlds, cam_res=[(size, size) for size in sizes], use_textures=True, use_shadows=False,
+            render_rgb=True, render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
             cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2])
         warp_rc = mjx_render_context.get(self._render_context.pytree())
         self._pixel_adr = {name: {kind: int(getattr(warp_rc, f"{kind}_adr").numpy()[active.index(name)])
@@ -333,7 +352,7 @@ class VisuotactileEnv:
     def _make_data(self, qpos: jax.Array, ee_target: jax.Array):
         if self.native is not None:
             data = self.native.make_data(self._rest)
-        elif self.config.impl == "warp":
+        elif self.impl == "warp":
             contacts = self.config.naconmax_per_world or 12 * self.mj_model.npair
             njmax = self.config.njmax or 4 * contacts + 2 * self.mj_model.njnt + 8 * self.mj_model.neq
             data = mjx.make_data(self.mj_model, impl="warp", naconmax=contacts * self.num_worlds, njmax=njmax)
@@ -413,11 +432,11 @@ class VisuotactileEnv:
 
         Returns, for the wrist camera (prefix `wrist_`) and, with third_person_size > 0, the fixed
         third-person camera (prefix `third_`): `_rgb` uint8 (B, H, W, 3), `_seg` int32 Semantic classes
-        (B, H, W) and, with render_depth, `_depth` float32 (B, H, W) in metres along the optical axis. The
+        (B, H, W) and, with render_depth (always for the third-person camera), `_depth` float32 (B, H, W) in metres along the optical axis. The
         Warp renderer owns per-world buffers sized at construction, so it runs on the whole batch outside
         `jax.vmap` (the `Batched` wrapper calls it).
         """
-        render_data = data if self.config.impl == "warp" else self._to_render_data(data)
+        render_data = data if self.impl == "warp" else self._to_render_data(data)
         rc = self._render_context.pytree()
         render_data = mjx.refit_bvh(self._render_model, render_data, rc)
         rgb, depth, seg, _ = mjx.render_with_segmentation(self._render_model, render_data, rc)
@@ -429,7 +448,7 @@ class VisuotactileEnv:
                                              axis=-1).astype(jnp.uint8)
             geom = seg[:, adr["seg"]: adr["seg"] + n, 0].reshape(-1, size, size)
             out[f"{prefix}_seg"] = self._semantic[jnp.where(geom < 0, self.mj_model.ngeom, geom)]
-            if self.config.render_depth:
+            if self.config.render_depth or prefix == "third":
                 out[f"{prefix}_depth"] = depth[:, adr["depth"]: adr["depth"] + n].reshape(-1, size, size)
         return out
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import concurrent.futures
 import copy
 import os
+import threading
 from typing import Callable
 
 import jax
@@ -90,6 +91,8 @@ class NativePhysics:
         self.ee_site, self.yaw_qadr = ee_site, yaw_qadr
         self.threads = threads or os.cpu_count() or 1
         self._scratch: list[mujoco.MjData] = []
+        # XLA may run independent callbacks at once; the scratch memory serves one at a time.
+        self._lock = threading.Lock()
         self._pool = concurrent.futures.ThreadPoolExecutor(self.threads) if self.threads > 1 else None
         self._shapes = {f: _shape(self.model, f) for f in FIELDS}
 
@@ -155,12 +158,9 @@ class NativePhysics:
                 for f, a in zip(STATE_FIELDS, arrays)}, batch
 
     def _load(self, d: mujoco.MjData, state: dict[str, np.ndarray], world: int) -> None:
-        for f in STATE_FIELDS:
-            target = getattr(d, f)
-            if f == "time":
-                d.time = float(state[f][world])
-            else:
-                target[...] = state[f][world]
+        d.time = float(state["time"][world])
+        for f in STATE_FIELDS[1:]:  # after "time"
+            getattr(d, f)[...] = state[f][world]
 
     def _frames(self, d: mujoco.MjData, out: dict[str, np.ndarray], world: int) -> None:
         for f in FRAME_FIELDS:
@@ -170,6 +170,14 @@ class NativePhysics:
         return {f: np.empty((worlds,) + self._shapes[f], np.float32) for f in fields}
 
     def _forward_host(self, *arrays):
+        with self._lock:
+            return self._forward_locked(*arrays)
+
+    def _step_host(self, *arrays):
+        with self._lock:
+            return self._step_locked(*arrays)
+
+    def _forward_locked(self, *arrays):
         state, batch = self._host_state(arrays)
         worlds = state["qpos"].shape[0]
         out = self._alloc(FRAME_FIELDS, worlds)
@@ -185,7 +193,7 @@ class NativePhysics:
         self._run(work, worlds)
         return tuple(out[f].reshape(batch + self._shapes[f]) for f in FRAME_FIELDS)
 
-    def _step_host(self, *arrays):
+    def _step_locked(self, *arrays):
         state, batch = self._host_state(arrays[:len(STATE_FIELDS)])
         measured_xyz = np.asarray(arrays[-3], np.float64).reshape(-1, 3)
         ee_target = np.asarray(arrays[-2], np.float64).reshape(-1, 4)
