@@ -10,9 +10,11 @@ poses exactly as they read MJX's.
 The env state stays pure: `NativeData` holds everything MuJoCo's step depends on (time, qpos, qvel, act,
 qacc_warmstart, ctrl, mocap poses) and the poses the env reads (body, geom, site and camera frames), with
 MJX's shapes and MJX's timing (after a step the frames are those computed at its start, as in `mjx.step`).
-The callback loads a world into a thread's scratch `MjData`, runs the control step's physics steps with the
-env's own controller (`core.move_target`, the same function the MJX path traces, here on numpy), and writes the
-world back: nothing persists between calls but scratch memory.
+The callback loads each world into a scratch `MjData` (one a world, the worlds split in contiguous slices over
+the threads), runs the control step's physics steps with the env's own controller (`core.move_target`, the same
+function the MJX path traces, here on numpy over a thread's slice at once), and writes the worlds back: nothing
+persists between calls but scratch memory (the first physics step reads the hand's frame from the state passed
+in, not from the scratch). Between control steps the state is float32, as MJX's.
 
 MuJoCo's automatic reset of a diverged world (it would silently restart it from qpos0) is disabled, so a
 blown-up world comes back non-finite and the env marks it failed, as on MJX.
@@ -68,17 +70,18 @@ class NativeData:
         return jax.tree.map(lambda x, y: jnp.where(done, x, y), other, self)
 
 
-def _shape(model: mujoco.MjModel, field: str) -> tuple[int, ...]:
-    """The mjx shape of one world's field."""
-    value = np.asarray(getattr(mujoco.MjData(model), field))
-    return (value.shape[0], 3, 3) if field.endswith("xmat") else value.shape
+def _shapes(model: mujoco.MjModel) -> dict[str, tuple[int, ...]]:
+    """The mjx shape of one world's fields."""
+    data = mujoco.MjData(model)
+    values = {f: np.asarray(getattr(data, f)) for f in FIELDS}
+    return {f: (v.shape[0], 3, 3) if f.endswith("xmat") else v.shape for f, v in values.items()}
 
 
 class NativePhysics:
     """Steps batches of worlds of one MjModel with MuJoCo C on `threads` threads (default: every core).
 
-    `controller(target, measured, delta) -> target` (numpy, (4,) each) moves the hand's Cartesian target one
-    physics step; `joint_offset` (4,) turns a target into the hand's actuator setpoints (target - offset);
+    `controller(target, measured, delta) -> target` (numpy, (worlds, 4) each) moves the hands' Cartesian targets
+    one physics step; `joint_offset` (4,) turns a target into the hand's actuator setpoints (target - offset);
     `ee_site` and `yaw_qadr` say where the measured hand pose (x, y, z, yaw) is read."""
 
     def __init__(self, model: mujoco.MjModel, *, substeps: int, controller: Callable, joint_offset: np.ndarray,
@@ -94,7 +97,7 @@ class NativePhysics:
         # XLA may run independent callbacks at once; the scratch memory serves one at a time.
         self._lock = threading.Lock()
         self._pool = concurrent.futures.ThreadPoolExecutor(self.threads) if self.threads > 1 else None
-        self._shapes = {f: _shape(self.model, f) for f in FIELDS}
+        self._shapes = _shapes(self.model)
 
     # ---- jax side -------------------------------------------------------------------------------------------
 
