@@ -117,7 +117,8 @@ class EnvConfig:
 
 def env_preset(name: str) -> EnvConfig:
     """Returns a fresh EnvConfig: "cpu" (64 px wrist images, MuJoCo C physics where it is faithful: the fastest
-    backend on a CPU, README "Throughput"; `resolve_impl`) or "paper" (128 px, as in the paper, MJX-Warp: the accelerator path)."""
+    backend on a CPU, README "Throughput"; `resolve_impl`) or "paper" (128 px, as in the paper, MJX-Warp: the
+    accelerator path)."""
     if name == "cpu":
         return EnvConfig(impl="auto", image_size=64)
     if name == "paper":
@@ -151,7 +152,7 @@ class State:
 
 
 class VisuotactileEnv:
-    """A task's world on MJX. `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
+    """A task's world on the backend `impl` resolves to (MuJoCo C or MJX). `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
 
     def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1, setting: Setting | None = None):
         self.impl = resolve_impl(config.impl, task.name)
@@ -195,7 +196,8 @@ class VisuotactileEnv:
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
             self.mjx_model = self.mjx_model.tree_replace(
                 {"opt._impl.warn_overflow": int(OverflowType.ALL) & ~int(OverflowType.ITERATIONS)})
-        self._render_model = self.mjx_model
+        # The renderer runs on Warp only: native's model above is already a Warp one, pure JAX needs its own.
+        self._render_model = mjx.put_model(m, impl="warp") if self.impl == "jax" else self.mjx_model
         # Observation prefix and image side of each rendered camera.
         self._cameras = {"hand/wrist": ("wrist", config.image_size)}
         if config.third_person_size > 0:
