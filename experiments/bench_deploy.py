@@ -31,6 +31,7 @@ from vital_jax.data import Normaliser
 from vital_jax.deploy import Policy
 from vital_jax.deploy.export import export_policy
 from vital_jax.policy.visuotactile import bc_actor
+from vital_jax.spaces import TOUCH_MEMORY_DIM
 
 ACTION_DIM = 4
 CAMERA_FRAME = (480, 640)
@@ -77,7 +78,8 @@ def act_gflop(policy: Policy) -> float:
     normaliser = Normaliser.from_stats(policy.spec["normalisation"])
     params = jax.eval_shape(lambda: bc.init(jax.random.PRNGKey(0), config, normaliser)).params
     observation = {"wrist_rgb": jax.ShapeDtypeStruct((size, size, 3), np.uint8),
-                   "tactile": jax.ShapeDtypeStruct((policy.tactile_dim,), np.float32)}
+                   "tactile": jax.ShapeDtypeStruct((policy.tactile_dim,), np.float32),
+                   "touch": jax.ShapeDtypeStruct((TOUCH_MEMORY_DIM,), np.float32)}
     compiled = jax.jit(act).lower((params, normaliser), observation, init_policy(None)).compile()
     return compiled.cost_analysis()["flops"] / 1e9
 

@@ -11,6 +11,7 @@ memorised its demonstrations has R^2 near 1 on them and much lower on new demons
 from __future__ import annotations
 
 import argparse
+import functools
 from pathlib import Path
 
 from common import setup_logging
@@ -30,9 +31,9 @@ def score(config: bc.BCConfig, predict, path: Path) -> dict:
     dataset = load_dataset(path, chunk=c.chunk, history=c.history, image_size=c.image_size)
     arrays = dataset.arrays
     history = np.asarray(arrays.history_index)
-    wrist, tactile = np.asarray(arrays.wrist_rgb), np.asarray(arrays.tactile)
-    predicted = np.concatenate([np.asarray(predict(wrist[history[i:i + BATCH]], tactile[history[i:i + BATCH]]))
-                                for i in range(0, len(history), BATCH)])[:, 0]
+    wrist, tactile, touch = (np.asarray(x) for x in (arrays.wrist_rgb, arrays.tactile, arrays.touch))
+    predicted = np.concatenate([np.asarray(predict(wrist[rows], tactile[rows], touch[rows]))
+                                for rows in (history[i:i + BATCH] for i in range(0, len(history), BATCH))])[:, 0]
     labels = np.asarray(arrays.action_chunks)[:, 0]
     rms = np.sqrt(np.mean(np.square(predicted - labels), axis=0))
     std = labels.std(axis=0)
@@ -49,7 +50,7 @@ def main() -> None:
     args = parser.parse_args()
     log = setup_logging()
     config, params, normaliser, _ = bc.load(args.checkpoint)
-    predict = jax.jit(lambda wrist, tactile: bc.predict_chunks(config, params, normaliser, wrist, tactile))
+    predict = jax.jit(functools.partial(bc.predict_chunks, config, params, normaliser))
     records = []
     for path in args.data:
         record = score(config, predict, path)

@@ -25,6 +25,7 @@ import pytest
 
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
+from vital_jax import spaces
 from vital_jax.agents import bc, residual
 from vital_jax.data import DatasetWriter, load_dataset
 from vital_jax.deploy import (BadObservation, ExportError, NotCalibrated, Policy, SafetyConfig, SafetyStop,
@@ -73,21 +74,32 @@ def policy(run):
     return Policy.load(run.export)
 
 
+def simulator_actions(actor, params, frames, deltas, low, high) -> np.ndarray:
+    """The actions (T, A) of a simulator actor `(act, init_policy)` over an episode, its touch memory kept as the
+    env keeps it (`spaces.touch_memory_update` from the executed actions: clipped to [low, high])."""
+    act, init_policy = actor
+    act, state, actions = jax.jit(act), init_policy(None), []
+    touch, executed = np.zeros(spaces.TOUCH_MEMORY_DIM, np.float32), np.zeros(len(low), np.float32)
+    for frame, delta in zip(frames, deltas):
+        touch = spaces.touch_memory_update(touch, delta, executed)
+        action, state = act(params, {"wrist_rgb": frame, "tactile": delta, "touch": touch}, state)
+        actions.append(np.asarray(action))
+        executed = np.clip(actions[-1], low, high)
+    return np.stack(actions)
+
+
 @pytest.fixture(scope="module")
-def episode(run):
-    """STEPS observations (frames at the training size, baseline-subtracted tactile) and the simulator
-    evaluation actor's actions for them, from the run's checkpoint."""
+def episode(run, policy):
+    """STEPS observations (frames at the training size, baseline-subtracted tactile, touching the skin from the
+    fourth step on) and the simulator evaluation actor's actions for them, from the run's checkpoint."""
     data = load_dataset(run.data, chunk=4, image_size=SIZE)
     frames = data.wrist_rgb[:STEPS]
     deltas = (np.round(data.arrays.tactile[:STEPS] * 256) / 256).astype(np.float32)
+    deltas[3:, 4] += 2 * spaces.TOUCH_UT  # a touch: the touch memory starts counting the moves
     config, params, normaliser, _ = bc.load(run.dir)
-    act, init_policy = bc_actor(config)
-    act = jax.jit(act)
-    state, actions = init_policy(None), []
-    for frame, delta in zip(frames, deltas):
-        action, state = act((params, normaliser), {"wrist_rgb": frame, "tactile": delta}, state)
-        actions.append(np.asarray(action))
-    return SimpleNamespace(frames=frames, deltas=deltas, actions=np.stack(actions), params=params)
+    actions = simulator_actions(bc_actor(config), (params, normaliser), frames, deltas, policy.action_low,
+                                policy.action_high)
+    return SimpleNamespace(frames=frames, deltas=deltas, actions=actions, params=params)
 
 
 def calibrate(policy: Policy, baseline: np.ndarray = BASELINE) -> None:
@@ -159,15 +171,12 @@ def test_residual_export_acts_like_the_simulator_actor(run, policy, episode, tmp
     assert spec["parameters"] == {"base": "base_params.npz", "residual": "residual_params.npz"}
     np.testing.assert_allclose(spec["residual"]["offset_scale"], 0.2 * np.asarray(stats["actions"]["max_abs"]),
                                rtol=1e-6)
-    act, init_policy = residual_actor(config)
-    act, state, expected = jax.jit(act), init_policy(None), []
-    for frame, delta in zip(episode.frames, episode.deltas):
-        action, state = act((actor, frozen), {"wrist_rgb": frame, "tactile": delta}, state)
-        expected.append(np.asarray(action))
     loaded = Policy.load(tmp_path)
+    expected = simulator_actions(residual_actor(config), (actor, frozen), episode.frames, episode.deltas,
+                                 loaded.action_low, loaded.action_high)
     calibrate(loaded)
     got = np.stack([loaded.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
-    np.testing.assert_allclose(got, np.clip(np.stack(expected), loaded.action_low, loaded.action_high), atol=1e-6)
+    np.testing.assert_allclose(got, np.clip(expected, loaded.action_low, loaded.action_high), atol=1e-6)
     assert not np.allclose(got, np.clip(episode.actions, loaded.action_low, loaded.action_high))  # offset acts
 
 

@@ -36,6 +36,19 @@ def test_expert_acts_like_a_teleoperator(episodes):
     assert len(np.unique(np.round(np.linalg.norm(actions, axis=1), 5))) > 20
 
 
+def test_the_env_keeps_the_touch_memory_a_dataset_recomputes(episodes):
+    """obs["touch"] over an expert episode is `spaces.episode_touch_memory` of its recorded tactile and actions
+    (what the loader computes), and the insertion expert's search shows in it."""
+    from vital_jax import spaces
+
+    task, _, eps = episodes
+    for e in eps:
+        np.testing.assert_allclose(e["touch"], spaces.episode_touch_memory(e["tactile"], e["actions"]), atol=2e-6)
+    if task == "usb":
+        assert all(e["touch"][-1, 0] == 1 for e in eps)
+        assert max(np.abs(e["touch"][:, 1:3]).max() for e in eps) > 0.001  # a search of more than a millimetre
+
+
 def test_collect_subsample_inspect_cli(tmp_path):
     def script(name, *args):
         return subprocess.run([sys.executable, str(ROOT / "experiments" / name), *map(str, args)], cwd=ROOT,

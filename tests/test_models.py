@@ -53,7 +53,8 @@ def policy_count(config: BCModelConfig) -> int:
     block = 4 * w + 4 * (w * w + w) + (w * 4 * w + 4 * w) + (4 * w * w + w)  # 2 LNs, q/k/v/out, MLP
     transformer = (h * w + w if h != w else 0) + config.history * config.tokens_per_step * w
     transformer += config.layers * block + 2 * w
-    tactile = (config.tactile_dim * h + h + h * h + h) if config.use_tactile else 0
+    reads = config.tactile_dim + (4 if config.touch_memory else 0)  # the reading, then the touch memory
+    tactile = (reads * h + h + h * h + h) if config.use_tactile else 0
     out = config.chunk * config.action_dim
     head = w * h + h + h * h + h + h * out + out
     return resnet_count(config) + tactile + h + transformer + head
@@ -81,7 +82,7 @@ def random_inputs(config: BCModelConfig, batch: int = BATCH, seed: int = 0) -> d
     inputs = {"wrist_rgb": jax.random.uniform(keys[0], (batch, config.history, config.image_size,
                                                         config.image_size, 3))}
     if config.use_tactile:
-        inputs["tactile"] = jax.random.normal(keys[1], (batch, config.history, config.tactile_dim))
+        inputs["tactile"] = jax.random.normal(keys[1], (batch, config.history, config.tactile_input_dim))
     return inputs
 
 

@@ -99,6 +99,40 @@ def test_tactile_baseline_is_the_per_axis_median():
     assert spaces.TACTILE_DIM == 15 and spaces.TACTILE_CHIPS * spaces.TACTILE_AXES == spaces.TACTILE_DIM
 
 
+def _touch_memory_by_hand(tactile, actions):
+    """The touch memory's definition, written out: touched from the first step over the threshold; the moves
+    are the sum of the actions taken from that step up to the one before."""
+    over = np.flatnonzero(np.abs(tactile).max(axis=1) > spaces.TOUCH_UT)
+    first = over[0] if len(over) else len(tactile)
+    memory = np.zeros((len(tactile), 4))
+    for t in range(first, len(tactile)):
+        memory[t] = [1.0, *actions[first:t, :3].sum(axis=0)]
+    return memory
+
+
+def test_touch_memory_is_its_definition():
+    rng = np.random.default_rng(4)
+    tactile = rng.normal(0.0, 2.0, (12, spaces.TACTILE_DIM)).astype(np.float32)
+    tactile[5, 7] = -spaces.TOUCH_UT - 1.0  # the first touch, on a negative channel
+    tactile[6:, 2] = 40.0 * rng.random(6)  # in and out of contact after it: still touched
+    actions = rng.uniform(-0.003, 0.003, (12, 5)).astype(np.float32)
+    memory = spaces.episode_touch_memory(tactile, actions)
+    np.testing.assert_allclose(memory, _touch_memory_by_hand(tactile, actions), atol=1e-7)
+    assert memory[4, 0] == 0 and memory[5, 0] == 1 and np.all(memory[5, 1:] == 0) and np.all(memory[:5] == 0)
+    never = spaces.episode_touch_memory(np.zeros_like(tactile), actions)
+    np.testing.assert_array_equal(never, 0.0)
+    # The same update, traced (the env's path), gives the numpy numbers.
+    def scan(tactile, actions):
+        def body(carry, xs):
+            memory = spaces.touch_memory_update(carry[0], xs[0], carry[1])
+            return (memory, xs[1]), memory
+        zeros = (jnp.zeros(4), jnp.zeros(actions.shape[1]))
+        return jax.lax.scan(body, zeros, (tactile, actions))[1]
+    np.testing.assert_allclose(jax.jit(scan)(tactile, actions), memory, atol=1e-7)
+    with pytest.raises(ValueError, match="share T"):
+        spaces.episode_touch_memory(tactile, actions[:-1])
+
+
 def test_reward_terms_by_hand():
     tool, goal = np.array([0.01, -0.02, 0.03]), np.array([0.0, 0.0, 0.0])
     terms = spaces.reward_terms(tool, goal, np.array(True), success_bonus=10.0, dense_scale=10.0)

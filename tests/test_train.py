@@ -155,7 +155,7 @@ def check_moved_tree(runs, moved, tmp_path):
     path = export_run(moved / "rl", tmp_path / "export")
     exported = Policy.load(path.parent)
     assert exported.spec["method"] == "vital" and exported.spec["source"]["run"] == str((moved / "rl").resolve())
-    observation = {"wrist_rgb": np.zeros((SIZE, SIZE, 3), np.uint8), "tactile": jnp.zeros(15)}
+    observation = {"wrist_rgb": np.zeros((SIZE, SIZE, 3), np.uint8), "tactile": jnp.zeros(15), "touch": jnp.zeros(4)}
     action, _ = jax.jit(policy.act)(policy.params, observation, policy.init(None))
     exported.reset()
     for offset in (-2.0, 1.0, 0.0, 2.0, -1.0):  # per-axis median 3 µT

@@ -6,7 +6,9 @@ Everything that the simulator, the datasets, the importer, reaching and the depl
     by the hand's yaw about the base z axis; `heading_to_world` / `world_to_heading` rotate between them;
   * actions: names, units, which dims are relative, and the per-step limits at a control rate;
   * touch: one AnySkin reads [Bx, By, Bz] x 5 chips = 15 values in µT; each episode's baseline is the
-    per-axis median of the first `BASELINE_READINGS` readings, taken with the skin free;
+    per-axis median of the first `BASELINE_READINGS` readings, taken with the skin free; the touch memory
+    (`touch_memory_update`) is what a policy keeps of touch across steps: whether the skin has felt contact
+    this episode, and how far the hand has been commanded since;
   * reward: a success bonus plus a dense term, minus the L1 distance of the task's tool point to its goal.
 
 Functions take numpy or JAX arrays and answer in the same kind (jit- and vmap-able with JAX inputs).
@@ -29,6 +31,14 @@ TACTILE_AXES = 3
 TACTILE_DIM = TACTILE_AXES * TACTILE_CHIPS  # [Bx, By, Bz] of chip 0, then chip 1, ...
 TACTILE_UNITS = "uT, baseline-subtracted, [Bx, By, Bz] x 5 chips"
 BASELINE_READINGS = 5
+
+TOUCH_MEMORY_NAMES = ("touched", "dx", "dy", "dz")
+TOUCH_MEMORY_DIM = len(TOUCH_MEMORY_NAMES)
+TOUCH_MEMORY_UNITS = "touched 0/1, then m in the heading frame"
+# Contact: the strongest baseline-subtracted channel above 16 µT, 8 stds of the simulated skin's 2 µT noise
+# (never a false touch in an episode; AnySkin's own noise is of that order) and about 0.2 N on the pad.
+TOUCH_UT = 16.0
+TOUCH_MEMORY_SCALE = 0.005  # m: policies read dx, dy, dz / TOUCH_MEMORY_SCALE (a search spans a few mm)
 
 
 def _xp(*arrays):
@@ -79,6 +89,38 @@ def action_spec(action_dim: int) -> dict:
 def tactile_baseline(readings):
     """The per-axis median over the first axis of (BASELINE_READINGS, TACTILE_DIM) raw readings, µT."""
     return _xp(readings).median(readings, axis=0)
+
+
+def touch_memory_update(memory, tactile, previous_action):
+    """The touch memory (..., 4) at a new observation: `memory` at the previous one, `tactile` (..., 15) µT
+    baseline-subtracted now, `previous_action` (..., A) the action executed in between (relative dims first).
+
+    The memory is ``[touched, dx, dy, dz]``: touched is 1 from the first observation whose strongest channel
+    exceeds `TOUCH_UT` to the episode's end; dx, dy, dz (m) sum the relative translations executed after that
+    observation, as commanded (dead reckoning, so the simulator, the datasets and the robot bridge compute it
+    from the same streams). They add heading-frame deltas without turning them by the yaw changes in between
+    (a search barely turns the hand). An episode starts from ``touch_memory_update(zeros(4), tactile_0,
+    zeros(A))``. This is the proprioception ViTaL's history-1 policy lacks and a search by feel needs: where
+    the hand has gone since it first felt the target."""
+    xp = _xp(memory, tactile, previous_action)
+    touched = memory[..., :1]
+    moved = memory[..., 1:] + touched * previous_action[..., :3]
+    feels = (xp.max(xp.abs(tactile), axis=-1, keepdims=True) > TOUCH_UT).astype(moved.dtype)
+    return xp.concatenate([xp.maximum(touched, feels), moved], axis=-1)
+
+
+def episode_touch_memory(tactile: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """float32 (T, 4): the touch memory at every observation of an episode, from its tactile (T, 15) µT and
+    actions (T, A) (action t taken at observation t), as a policy acting in it would have kept it."""
+    tactile, actions = np.asarray(tactile, np.float32), np.asarray(actions, np.float32)
+    if tactile.ndim != 2 or actions.ndim != 2 or len(tactile) != len(actions):
+        raise ValueError(f"tactile (T, D) and actions (T, A) must share T, got {tactile.shape} and {actions.shape}")
+    memory = np.zeros((len(tactile), TOUCH_MEMORY_DIM), np.float32)
+    previous = (np.zeros(TOUCH_MEMORY_DIM, np.float32), np.zeros(actions.shape[1], np.float32))
+    for t in range(len(tactile)):
+        memory[t] = touch_memory_update(previous[0], tactile[t], previous[1])
+        previous = (memory[t], actions[t])
+    return memory
 
 
 def reward_terms(tool_pos, goal_pos, success, success_bonus: float, dense_scale: float) -> dict:

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from vital_jax import spaces
 from vital_jax.augment import AugmentConfig, augment
 from vital_jax.config import from_dict
 from vital_jax.data import DatasetArrays, Normaliser, sample_batch
@@ -106,18 +107,20 @@ def init(rng: jax.Array, config: BCConfig, normaliser: Normaliser) -> BCState:
     k_params, rng = jax.random.split(rng)
     c = config.model
     wrist = jnp.zeros((1, c.history, c.image_size, c.image_size, 3))
-    tactile = jnp.zeros((1, c.history, c.tactile_dim)) if c.use_tactile else None
+    tactile = jnp.zeros((1, c.history, c.tactile_input_dim)) if c.use_tactile else None
     params = jax.jit(BCPolicy(c).init)(k_params, wrist, tactile)  # jit: op-by-op init of a ResNet is slow
     opt_state = jax.jit(_optimizer(config).init)(params)
     return BCState(jnp.array(0, jnp.int32), params, opt_state, rng, normaliser)
 
 
 def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array, tactile: jax.Array,
-                 relevance: jax.Array | None = None, key: jax.Array | None = None,
+                 touch: jax.Array, relevance: jax.Array | None = None, key: jax.Array | None = None,
                  augment_config: AugmentConfig | None = None) -> dict:
     """Network inputs from raw observations (B, history, ...): images as float in [0, 1], augmented when a
-    key is given (training; with `augment_config`, default config.augment); tactile normalised. The one
-    preprocessing shared by training, evaluation, the RL replay and deployment."""
+    key is given (training; with `augment_config`, default config.augment); tactile (µT) normalised, followed
+    with model.touch_memory by the touch memory `touch` (B, history, 4) with its moves in units of
+    `spaces.TOUCH_MEMORY_SCALE`. The one preprocessing shared by training, evaluation, the RL replay and
+    deployment."""
     batch, history = wrist_rgb.shape[:2]
     flat = wrist_rgb.reshape((batch * history,) + wrist_rgb.shape[2:])
     if key is None:
@@ -128,6 +131,9 @@ def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array,
     inputs = {"wrist_rgb": images.reshape(wrist_rgb.shape[:2] + images.shape[1:])}
     if config.model.use_tactile:
         inputs["tactile"] = normaliser.tactile(tactile)
+        if config.model.touch_memory:
+            scale = jnp.asarray([1.0] + [1.0 / spaces.TOUCH_MEMORY_SCALE] * 3, jnp.float32)
+            inputs["tactile"] = jnp.concatenate([inputs["tactile"], touch * scale], axis=-1)
     return inputs
 
 
@@ -140,8 +146,8 @@ def loss_fn(config: BCConfig, params, inputs: dict, target: jax.Array, dropout_r
 def _update(config: BCConfig, state: BCState, batch: dict) -> tuple[BCState, dict]:
     """One Adam step on a raw batch from `sample_batch` (augmentation and normalisation happen here)."""
     rng, k_augment, k_dropout = jax.random.split(state.rng, 3)
-    inputs = model_inputs(config, state.normaliser, batch["wrist_rgb"], batch["tactile"], batch["relevance"],
-                          k_augment)
+    inputs = model_inputs(config, state.normaliser, batch["wrist_rgb"], batch["tactile"], batch["touch"],
+                          batch["relevance"], k_augment)
     target = state.normaliser.actions(batch["actions"])
     loss, grads = jax.value_and_grad(functools.partial(loss_fn, config))(state.params, inputs, target, k_dropout)
     updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.params)
@@ -162,10 +168,11 @@ def train_step(config: BCConfig, state: BCState, arrays: DatasetArrays) -> tuple
 
 
 def predict_chunks(config: BCConfig, params, normaliser: Normaliser, wrist_rgb: jax.Array,
-                   tactile: jax.Array) -> jax.Array:
+                   tactile: jax.Array, touch: jax.Array) -> jax.Array:
     """Action chunks in the data's units (m, rad, 0..1): (B, chunk, A) from uint8 wrist images
-    (B, history, H, W, 3) and raw baseline-subtracted tactile (B, history, D) in µT. No augmentation."""
-    inputs = model_inputs(config, normaliser, wrist_rgb, tactile)
+    (B, history, H, W, 3), raw baseline-subtracted tactile (B, history, D) in µT and the touch memory
+    (B, history, 4). No augmentation."""
+    inputs = model_inputs(config, normaliser, wrist_rgb, tactile, touch)
     chunks = BCPolicy(config.model).apply(params, **inputs)
     return normaliser.unnormalise_actions(chunks[:, -1])
 

@@ -24,6 +24,7 @@ from vital_jax.data.errors import DatasetError
 from vital_jax.data.format import iter_episodes, read_metadata, relevance_mask
 from vital_jax.data.stats import Normaliser, read_stats
 from vital_jax.images import resize
+from vital_jax.spaces import episode_touch_memory
 
 
 @struct.dataclass
@@ -33,6 +34,7 @@ class DatasetArrays:
     wrist_rgb: jnp.ndarray      # uint8 (N, H, W, 3)
     relevance: jnp.ndarray      # bool (N, H, W): pixels kept by semantic augmentation
     tactile: jnp.ndarray        # float32 (N, D), µT, baseline subtracted
+    touch: jnp.ndarray          # float32 (N, 4): the touch memory at each step (spaces.episode_touch_memory)
     action_chunks: jnp.ndarray  # float32 (N, chunk, A): actions t .. t+chunk-1, padded past the end
     chunk_valid: jnp.ndarray    # bool (N, chunk): False where padded
     history_index: jnp.ndarray  # int32 (N, history): rows of the observations t-history+1 .. t
@@ -75,7 +77,7 @@ def load_dataset(path: Path, chunk: int = 10, history: int = 1, image_size: int 
     metadata = read_metadata(path)
     stats = read_stats(path / "stats.json")
     relative = np.asarray(metadata["action_relative"], bool)
-    parts = {k: [] for k in ("wrist_rgb", "relevance", "tactile", "action_chunks", "chunk_valid",
+    parts = {k: [] for k in ("wrist_rgb", "relevance", "tactile", "touch", "action_chunks", "chunk_valid",
                              "history_index", "episode")}
     start = 0
     for index, episode in enumerate(iter_episodes(path, metadata)):
@@ -92,6 +94,7 @@ def load_dataset(path: Path, chunk: int = 10, history: int = 1, image_size: int 
         parts["wrist_rgb"].append(rgb)
         parts["relevance"].append(mask)
         parts["tactile"].append(episode["tactile"])
+        parts["touch"].append(episode_touch_memory(episode["tactile"], episode["actions"]))
         parts["action_chunks"].append(chunks.astype(np.float32))
         parts["chunk_valid"].append(valid)
         past = np.maximum(steps[:, None] - np.arange(history - 1, -1, -1)[None], 0)
@@ -108,10 +111,10 @@ def sample_batch(key: jax.Array, arrays: DatasetArrays, batch_size: int) -> dict
     """Samples `batch_size` steps uniformly (jit-able; batch_size static).
 
     Returns wrist_rgb uint8 (B, history, H, W, 3), relevance bool (B, history, H, W), tactile float32
-    (B, history, D) (µT, not normalised), actions float32 (B, chunk, A) (raw units), chunk_valid (B, chunk).
+    (B, history, D) (µT, not normalised), touch float32 (B, history, 4) (the touch memory), actions float32 (B, chunk, A) (raw units), chunk_valid (B, chunk).
     """
     rows = jax.random.randint(key, (batch_size,), 0, arrays.episode.shape[0])
     past = arrays.history_index[rows]
     return {"wrist_rgb": arrays.wrist_rgb[past], "relevance": arrays.relevance[past],
-            "tactile": arrays.tactile[past], "actions": arrays.action_chunks[rows],
+            "tactile": arrays.tactile[past], "touch": arrays.touch[past], "actions": arrays.action_chunks[rows],
             "chunk_valid": arrays.chunk_valid[rows]}

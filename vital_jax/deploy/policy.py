@@ -13,7 +13,9 @@ One episode on the robot:
 What the bridge does at each `act`, in this order, before anything reaches the network:
   1. checks the image (uint8 (H, W, 3), at least the training size) and the raw tactile reading (float (15,),
      finite, within the sensor's range), and that neither repeats exactly for too long (a frozen stream);
-  2. subtracts the tactile baseline and stops on contact above `SafetyConfig.max_tactile_magnitude`;
+  2. subtracts the tactile baseline and stops on contact above `SafetyConfig.max_tactile_magnitude`, and
+     updates the touch memory (`vital_jax.spaces.touch_memory_update`) from the reading and the action it
+     returned last, as the simulator does from the executed action;
   3. centre-crops the image to a square and resizes it to the training size with cv2.INTER_AREA — what the
      dataset pipeline does to real recordings (`vital_jax.images.square_resize`) and what
      `load_dataset` does to simulator frames (square already) when the model's size differs;
@@ -125,13 +127,17 @@ class Policy:
         state as it is: the robot loop calls it before an episode, so no control step pays for compilation."""
         start = time.perf_counter()
         blank = {"wrist_rgb": np.zeros((self.image_size, self.image_size, 3), np.uint8),
-                 "tactile": np.zeros(self.tactile_dim, np.float32)}
+                 "tactile": np.zeros(self.tactile_dim, np.float32),
+                 "touch": np.zeros(spaces.TOUCH_MEMORY_DIM, np.float32)}
         jax.block_until_ready(self._act(self._params, blank, self._ensemble))
         return time.perf_counter() - start
 
     def reset(self) -> None:
-        """Starts an episode: forgets the ensembled predictions, the tactile baseline and the repeat counts."""
+        """Starts an episode: forgets the ensembled predictions, the tactile baseline, the touch memory and the
+        repeat counts."""
         self._ensemble = self._init_ensemble(None)
+        self._touch = np.zeros(spaces.TOUCH_MEMORY_DIM, np.float32)
+        self._last_action = np.zeros(self.config.model.action_dim, np.float32)
         self._calibration: list[np.ndarray] = []
         self._baseline = None
         self._image_repeats.reset()
@@ -176,13 +182,15 @@ class Policy:
                 raise SafetyStop(f"tactile magnitude {magnitude:.1f} µT exceeds the limit "
                                  f"{self.safety.max_tactile_magnitude:g} µT")
         wrist_rgb = square_resize(image[None], self.image_size, cv2.INTER_AREA)[0]
-        action, ensemble = self._act(self._params, {"wrist_rgb": wrist_rgb, "tactile": delta},
+        touch = spaces.touch_memory_update(self._touch, delta, self._last_action).astype(np.float32)
+        action, ensemble = self._act(self._params, {"wrist_rgb": wrist_rgb, "tactile": delta, "touch": touch},
                                      self._ensemble)
         action = np.asarray(action)
         if not np.all(np.isfinite(action)):
             raise SafetyStop(f"the policy produced a non-finite action {action.tolist()}; reset() before going on")
-        self._ensemble = ensemble
-        return np.clip(action, self.action_low, self.action_high).astype(np.float32)
+        action = np.clip(action, self.action_low, self.action_high).astype(np.float32)
+        self._ensemble, self._touch, self._last_action = ensemble, touch, action
+        return action
 
     def _check_tactile(self, tactile) -> np.ndarray:
         reading = check_tactile(tactile, self.tactile_dim, self.safety.max_raw_tactile)

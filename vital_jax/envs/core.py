@@ -137,11 +137,13 @@ def move_target(target, measured, delta, lead, low, high, xp):
 class State:
     """One world (or a batch, with a leading axis on every leaf).
 
-    `obs` holds tactile float32 (15,), privileged (a dict of float32 poses, never given to policies by
-    default) and, once rendered by the batch, wrist_rgb uint8 (H, W, 3), wrist_seg int32 (H, W) and
-    wrist_depth float32 (H, W). info holds terminated / truncated / failed flags, the Cartesian target,
+    `obs` holds tactile float32 (15,), touch float32 (4,) (the touch memory, `spaces.touch_memory_update`:
+    touched, then the executed relative moves since, m), privileged (a dict of float32 poses, never given to
+    policies by default) and, once rendered by the batch, wrist_rgb uint8 (H, W, 3), wrist_seg int32 (H, W)
+    and wrist_depth float32 (H, W). info holds terminated / truncated / failed flags, the Cartesian target,
     the tactile baseline and drift, the step count, `held_steps` (how many control steps in a row have ended
-    with the task's success condition holding: the hold timer) and the world's rng."""
+    with the task's success condition holding: the hold timer), `executed` (the last action as applied,
+    clipped to the step limits) and the world's rng."""
 
     data: mjx.Data
     obs: dict[str, Any]
@@ -300,10 +302,12 @@ class VisuotactileEnv:
         tool_pos = self.task.privileged(self.mj_model, data, target)["tool_pos"]
         info = {"rng": rng, "ee_target": ee_target, "target_pos": target, "tool_pos": tool_pos,
                 "tactile_baseline": tactile.baseline(readings), "tactile_drift": drift, "terminated": jnp.array(False), "truncated": jnp.array(False),
-                "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32), "held_steps": jnp.array(0, jnp.int32)}
+                "failed": jnp.array(False), "steps": jnp.array(0, jnp.int32), "held_steps": jnp.array(0, jnp.int32),
+                "executed": jnp.zeros(4, jnp.float32)}
         metrics = {"success": jnp.array(0.0), "reward_success": jnp.array(0.0), "reward_distance": jnp.array(0.0),
                    "bad_actions": jnp.array(0.0), "diverged": jnp.array(0.0)}
-        state = State(data=data, obs={}, reward=jnp.array(0.0), done=jnp.array(False), metrics=metrics, info=info)
+        obs = {"touch": jnp.zeros(spaces.TOUCH_MEMORY_DIM, jnp.float32)}  # nothing felt before the episode
+        state = State(data=data, obs=obs, reward=jnp.array(0.0), done=jnp.array(False), metrics=metrics, info=info)
         return self._score(state, k_obs)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -339,7 +343,7 @@ class VisuotactileEnv:
         data = data.where(diverged, state.data)
         rng, k_drift, k_obs = jax.random.split(state.info["rng"], 3)
         info = {**state.info, "rng": rng, "ee_target": ee_target, "failed": state.info["failed"] | diverged,
-                "steps": state.info["steps"] + 1,
+                "steps": state.info["steps"] + 1, "executed": delta,
                 "tactile_drift": tactile.drift_step(k_drift, state.info["tactile_drift"], self.ctrl_dt, c.tactile)}
         metrics = {**state.metrics, "bad_actions": state.metrics["bad_actions"] + bad,
                    "diverged": state.metrics["diverged"] + diverged}
@@ -421,7 +425,9 @@ class VisuotactileEnv:
         success = held_steps >= self.task.hold_steps(self.ctrl_dt)
         reward = spaces.reward_terms(privileged["tool_pos"], privileged["goal_pos"], success, c.success_bonus,
                                      c.dense_scale)
-        obs = {**state.obs, "tactile": (raw - state.info["tactile_baseline"]).astype(jnp.float32),
+        reading = (raw - state.info["tactile_baseline"]).astype(jnp.float32)
+        touch = spaces.touch_memory_update(state.obs["touch"], reading, state.info["executed"])
+        obs = {**state.obs, "tactile": reading, "touch": touch,
                "privileged": jax.tree.map(lambda x: x.astype(jnp.float32), privileged)}
         terminated = success | state.info["failed"]
         info = {**state.info, "terminated": terminated, "tool_pos": privileged["tool_pos"], "held_steps": held_steps}

@@ -66,7 +66,7 @@ class ExpertState:
     phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
     timer: jax.Array  # steps spent in the phase
     estimate_error: jax.Array  # (4,): the visual estimate's error (x, y, z in m, yaw in rad) this episode
-    anchor: jax.Array  # (3,): at the search's start (m): the hand's x-y from the tool point, and its height
+    anchor: jax.Array  # (3,): the hand's position where the search started (m, world frame)
 
 
 def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
@@ -134,17 +134,17 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
     Phases: 0, above the estimated hole, 6 mm over its entrance, turning the hand to its estimated yaw; once
     judged aligned, 1, descend slowly until the skin feels something; touching high (near the estimated
     entrance) means the rim: 2, press by touch (hold the strongest channel at `press_uT`: move down when it
-    reads less, up when more) and search on a spiral about the estimated hole, until the hand has sunk
+    reads less, up when more) and search on a spiral about where it landed, until the hand has sunk
     past where it landed with the skin unloaded — the tool dropped into the hole — then 3, push it home by touch
     (`seat_uT`) through the task's hold. Touching low (the tool went straight in) also goes to 3; pushing
-    home but stopped high, pressing as on a rim, goes back to 2. The spiral restarts from the estimate once it
+    home but stopped high, pressing as on a rim, goes back to 2. The spiral restarts from the landing once it
     has covered 3 stds of the estimate's error.
     """
     step = _max_step(env)
     feel = _feel(env)
     depth, dt = env.task.depth, 1.0 / env.config.control_hz
     pitch = config.spiral_pitch * env.task.clearance
-    # The spiral starts again from the estimate once it has covered 3 stds of the estimate's radial error.
+    # The spiral starts again from the landing once it has covered 3 stds of the estimate's radial error.
     radius = 3.0 * config.estimate_std * 2**0.5
     spiral_seconds = jnp.pi * radius**2 / (pitch * config.spiral_speed)
     # The tool fell in: the hand has sunk past where it landed by more than the skin yields at the press (about
@@ -168,11 +168,11 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
         descend = -jnp.where(near, 0.15, 1.0) * step
         approach_xyz = jnp.concatenate([jnp.clip(0.7 * xy_err, -step, step),
                                         jnp.where(phase == 0, hover, descend)[None]])
-        # The search: the hand on a spiral that would carry the tool point, held as it was at landing, about
-        # the estimated hole (the hand's own path: a tool caught in the hole cannot drag it away), pressing by
-        # touch.
+        # The search: the hand on a spiral about where it landed (the hand's own path: a tool caught in the hole
+        # cannot drag it away), pressing by touch. Centred on the landing, the spiral's phase is where the hand
+        # has gone since it first felt the rim: what a policy's touch memory holds (spaces.touch_memory_update).
         elapsed = jnp.mod(state.timer.astype(jnp.float32) * dt, spiral_seconds)
-        goal_xy = seen[:2] + state.anchor[:2] + spiral_point(elapsed, pitch, config.spiral_speed)
+        goal_xy = state.anchor[:2] + spiral_point(elapsed, pitch, config.spiral_speed)
         search_xyz = jnp.concatenate([jnp.clip(goal_xy - ee[:2], -step, step), _press(step, reading, config.press_uT)[None]])
         seat_xyz = jnp.zeros(3).at[2].set(_press(step, reading, config.seat_uT))
         xyz = jnp.select([phase <= 1, phase == 2], [approach_xyz, search_xyz], seat_xyz)
@@ -188,8 +188,7 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
              (phase == 2) & (ee[2] < state.anchor[2] - sunk) & (reading < unloaded), (phase == 3) & on_rim],
             [1, 2, 3, 3, 2], phase)
         changed = advance_to != phase
-        landing = jnp.concatenate([ee[:2] - tip[:2], ee[2:3]])
-        anchor = jnp.where((advance_to == 2) & changed, landing, state.anchor)
+        anchor = jnp.where((advance_to == 2) & changed, ee[:3], state.anchor)
         return action, new.replace(phase=advance_to, timer=jnp.where(changed, 0, state.timer + 1), anchor=anchor)
 
     return act
@@ -230,7 +229,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         z_cmd = jnp.clip(z_goal - stripe[2], -0.5 * step, step)
         # Across the slot: by eye before it, along the search's y on a wall top, pressing the head's wall after.
         elapsed = state.timer.astype(jnp.float32) * dt
-        search_y = seen[1] + state.anchor[1] + spiral_point(elapsed, pitch, 0.5 * config.spiral_speed)[1]
+        search_y = state.anchor[1] + spiral_point(elapsed, pitch, 0.5 * config.spiral_speed)[1]
         y_cmd = jnp.select([phase <= 1, phase == 3, phase == 4],
                            [jnp.clip(0.7 * y_err, -step, step), jnp.clip(search_y - ee[1], -step, step), 0.0],
                            jnp.clip(0.05 * step * (config.press_uT - reading) / config.press_uT, -0.05 * step,
@@ -248,8 +247,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
              (phase == 3) & (ee[2] < state.anchor[2] - sunk) & (reading < unloaded)],
             [1, 3, 2, 4], phase)
         changed = advance_to != phase
-        landing = jnp.concatenate([ee[:2] - stripe[:2], ee[2:3]])
-        anchor = jnp.where((advance_to == 3) & changed, landing, state.anchor)
+        anchor = jnp.where((advance_to == 3) & changed, ee[:3], state.anchor)
         return action, new.replace(phase=advance_to, timer=jnp.where(changed, 0, state.timer + 1), anchor=anchor)
 
     return act

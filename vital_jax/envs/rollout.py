@@ -11,7 +11,8 @@ import numpy as np
 from vital_jax.envs.wrappers import Batched
 
 
-def rollout(env: Batched, act, init_policy, rng: jax.Array, num_steps: int, keep=("wrist_rgb", "wrist_seg", "tactile"),
+def rollout(env: Batched, act, init_policy, rng: jax.Array, num_steps: int,
+            keep=("wrist_rgb", "wrist_seg", "tactile", "touch"),
             params=None):
     """Runs `num_steps` control steps of `act` in env.num_worlds worlds (no auto-reset).
 
@@ -55,7 +56,7 @@ def rollout(env: Batched, act, init_policy, rng: jax.Array, num_steps: int, keep
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2, 4, 5))
-def jit_rollout(env, act, init_policy, rng, num_steps, keep=("wrist_rgb", "wrist_seg", "tactile"), params=None):
+def jit_rollout(env, act, init_policy, rng, num_steps, keep=("wrist_rgb", "wrist_seg", "tactile", "touch"), params=None):
     """`rollout`, jit-compiled (env, act and init_policy are static: keep the same objects to reuse it)."""
     return rollout(env, act, init_policy, rng, num_steps, keep, params)
 

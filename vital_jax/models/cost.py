@@ -20,7 +20,7 @@ def example_inputs(config: BCModelConfig, batch: int) -> dict[str, jax.ShapeDtyp
     inputs = {"wrist_rgb": jax.ShapeDtypeStruct(
         (batch, config.history, config.image_size, config.image_size, 3), jnp.float32)}
     if config.use_tactile:
-        inputs["tactile"] = jax.ShapeDtypeStruct((batch, config.history, config.tactile_dim), jnp.float32)
+        inputs["tactile"] = jax.ShapeDtypeStruct((batch, config.history, config.tactile_input_dim), jnp.float32)
     return inputs
 
 

@@ -10,7 +10,7 @@ from flax import linen as nn
 from vital_jax.models.mlp import ActionHead, TactileMLP
 from vital_jax.models.resnet import ResNetEncoder
 from vital_jax.models.transformer import INIT_STD, CausalTransformer
-from vital_jax.spaces import TACTILE_DIM
+from vital_jax.spaces import TACTILE_DIM, TOUCH_MEMORY_DIM
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,6 +25,11 @@ class BCModelConfig:
       hidden: size of the image and tactile features and of the MLP hidden layers (paper: 256).
       tactile_dim: values in one AnySkin reading (5 magnetometers x 3 axes).
       use_tactile: feed a tactile token (ViSk / ViTaL) or not (BAKU).
+      touch_memory: the tactile token also reads the touch memory (`vital_jax.spaces.touch_memory_update`:
+        whether the skin has felt contact, and the hand's commanded moves since). Not in the paper, whose
+        policy sees one frame and one reading: on the real AnySkin a touch tells where the rim was, but the
+        simulated skin tells +y from -y nowhere (README, "Does the skin say where the hole is?"), so the
+        search by feel has a state, and a memoryless policy cannot follow it. False gives the paper's inputs.
       layers, heads, transformer_width: the causal transformer.
       dropout: transformer dropout rate (minGPT: 0.1).
       chunk: future actions predicted per step (action chunking).
@@ -39,6 +44,7 @@ class BCModelConfig:
     hidden: int = 256
     tactile_dim: int = TACTILE_DIM
     use_tactile: bool = True
+    touch_memory: bool = True
     layers: int = 8
     heads: int = 4
     transformer_width: int = 256
@@ -51,6 +57,11 @@ class BCModelConfig:
     def feature_dim(self) -> int:
         """Size of one step's features from `BCPolicy.encode`, image and tactile concatenated."""
         return self.hidden * (2 if self.use_tactile else 1)
+
+    @property
+    def tactile_input_dim(self) -> int:
+        """Values the tactile encoder reads per step: the reading, then the touch memory if used."""
+        return self.tactile_dim + (TOUCH_MEMORY_DIM if self.touch_memory else 0)
 
     @property
     def tokens_per_step(self) -> int:
@@ -103,7 +114,8 @@ class BCPolicy(nn.Module):
 
         Args:
           wrist_rgb: float32 (B, history, image_size, image_size, 3) in [0, 1].
-          tactile: float32 (B, history, tactile_dim), normalised; required iff use_tactile.
+          tactile: float32 (B, history, tactile_input_dim), normalised (`vital_jax.agents.bc.model_inputs`);
+            required iff use_tactile.
         Returns:
           image_features (B, history, hidden) and tactile_features (B, history, hidden), or None without tactile.
         """
@@ -115,8 +127,8 @@ class BCPolicy(nn.Module):
         image_features = self.image_encoder(wrist_rgb)
         if not c.use_tactile:
             return image_features, None
-        if tactile is None or tactile.shape != wrist_rgb.shape[:2] + (c.tactile_dim,):
-            raise ValueError(f"BCPolicy: tactile must have shape (B, {c.history}, {c.tactile_dim}) with "
+        if tactile is None or tactile.shape != wrist_rgb.shape[:2] + (c.tactile_input_dim,):
+            raise ValueError(f"BCPolicy: tactile must have shape (B, {c.history}, {c.tactile_input_dim}) with "
                              f"use_tactile, got {None if tactile is None else tactile.shape}")
         return image_features, self.tactile_encoder(tactile)
 

@@ -50,12 +50,13 @@ def make_frozen(bc_config: bc.BCConfig, rl_config: residual.RLConfig, bc_params,
     return Frozen(bc_config, rl_config, bc_params, normaliser, action_scale, fraction * action_scale)
 
 
-def encode(frozen: Frozen, wrist_rgb, tactile, relevance=None, key=None, semantic: bool = True) -> jax.Array:
-    """Features (B, F) of observations wrist_rgb uint8 (B, H, W, 3), tactile µT (B, D); augmented when a
+def encode(frozen: Frozen, wrist_rgb, tactile, touch, relevance=None, key=None, semantic: bool = True) -> jax.Array:
+    """Features (B, F) of observations wrist_rgb uint8 (B, H, W, 3), tactile µT (B, D) and the touch memory
+    (B, 4); augmented when a
     key is given (the BC run's shift and colour jitter, plus background replacement if `semantic`)."""
     bc_config = frozen.bc_config
     augment_config = dataclasses.replace(bc_config.augment, semantic=semantic)
-    inputs = bc.model_inputs(bc_config, frozen.normaliser, wrist_rgb[:, None], tactile[:, None],
+    inputs = bc.model_inputs(bc_config, frozen.normaliser, wrist_rgb[:, None], tactile[:, None], touch[:, None],
                              None if relevance is None else relevance[:, None], key, augment_config)
     image, touch = BCPolicy(bc_config.model).apply(frozen.bc_params, **inputs, method=BCPolicy.encode)
     return jnp.concatenate([image[:, 0]] + ([] if touch is None else [touch[:, 0]]), -1)
@@ -95,7 +96,7 @@ def residual_actor(bc_config: bc.BCConfig):
 
     def act(params, obs: dict, state: EnsembleState):
         actor_params, frozen = params
-        features = encode(frozen, obs["wrist_rgb"][None], obs["tactile"][None])
+        features = encode(frozen, obs["wrist_rgb"][None], obs["tactile"][None], obs["touch"][None])
         batched = jax.tree.map(lambda x: x[None], state)
         base, batched = base_actions(frozen, features, batched)
         action = compose(frozen, base, actor_offset(frozen, actor_params, features, base))

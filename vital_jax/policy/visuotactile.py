@@ -16,8 +16,10 @@ from vital_jax.policy.ensemble import DEFAULT_M, EnsembleState, ensemble_init, t
 
 
 def bc_chunk(config: bc.BCConfig, params, normaliser: Normaliser, obs: dict) -> jax.Array:
-    """(chunk, A) actions in data units for one world's observation (wrist_rgb uint8 (H, W, 3), tactile µT)."""
-    return bc.predict_chunks(config, params, normaliser, obs["wrist_rgb"][None, None], obs["tactile"][None, None])[0]
+    """(chunk, A) actions in data units for one world's observation (wrist_rgb uint8 (H, W, 3), tactile µT,
+    touch: the touch memory (4,))."""
+    return bc.predict_chunks(config, params, normaliser, obs["wrist_rgb"][None, None], obs["tactile"][None, None],
+                             obs["touch"][None, None])[0]
 
 
 @functools.cache  # the same functions for the same config: one compiled rollout per config

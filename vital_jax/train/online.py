@@ -34,20 +34,20 @@ class Carry(struct.PyTreeNode):
     features: jnp.ndarray       # (W, F) un-augmented features of the current observation (for acting)
 
 
-def stored_obs(frozen: Frozen, key, wrist_rgb, tactile, relevance):
+def stored_obs(frozen: Frozen, key, wrist_rgb, tactile, touch, relevance):
     """What the replay keeps of observations (W, ...): raw pixels, or (W, K, F) augmented features."""
     rl_config = frozen.rl_config
     if rl_config.replay == "pixels":
-        return {"wrist_rgb": wrist_rgb, "tactile": tactile, "relevance": relevance}
+        return {"wrist_rgb": wrist_rgb, "tactile": tactile, "touch": touch, "relevance": relevance}
     keys = jax.random.split(key, rl_config.feature_copies)
-    feats = jax.vmap(lambda k: encode(frozen, wrist_rgb, tactile, relevance, k, rl_config.semantic))(keys)
+    feats = jax.vmap(lambda k: encode(frozen, wrist_rgb, tactile, touch, relevance, k, rl_config.semantic))(keys)
     return jnp.swapaxes(feats, 0, 1)
 
 
 def featurise(frozen: Frozen, key, stored) -> jax.Array:
     """Features (B, F) of sampled stored observations: one random copy, or augment + encode pixels."""
     if frozen.rl_config.replay == "pixels":
-        return encode(frozen, stored["wrist_rgb"], stored["tactile"], stored["relevance"], key,
+        return encode(frozen, stored["wrist_rgb"], stored["tactile"], stored["touch"], stored["relevance"], key,
                       frozen.rl_config.semantic)
     pick = jax.random.randint(key, (stored.shape[0],), 0, stored.shape[1])
     return stored[jnp.arange(stored.shape[0]), pick]
@@ -55,7 +55,7 @@ def featurise(frozen: Frozen, key, stored) -> jax.Array:
 
 def _fresh_start(frozen: Frozen, obs: dict, num_worlds: int):
     """(features, base actions, ensembles) of worlds that start an episode at observation `obs`."""
-    features = encode(frozen, obs["wrist_rgb"], obs["tactile"])
+    features = encode(frozen, obs["wrist_rgb"], obs["tactile"], obs["touch"])
     ensemble = empty_ensembles(frozen.bc_config.model.chunk, frozen.bc_config.model.action_dim, num_worlds)
     base, ensemble = base_actions(frozen, features, ensemble)
     return features, base, ensemble
@@ -76,11 +76,12 @@ def interact(env, frozen: Frozen, actor_params, carry: Carry, key, std):
     obs = carry.env.obs
     state = env.step(carry.env, compose(frozen, carry.base, offset))
     final = state.info["final_obs"]
-    final_features = encode(frozen, final["wrist_rgb"], final["tactile"])
+    final_features = encode(frozen, final["wrist_rgb"], final["tactile"], final["touch"])
     final_base, continued = base_actions(frozen, final_features, carry.ensemble)
     transition = {
-        "obs": stored_obs(frozen, k_obs, obs["wrist_rgb"], obs["tactile"], _relevance(obs)),
-        "next_obs": stored_obs(frozen, k_next, final["wrist_rgb"], final["tactile"], _relevance(final)),
+        "obs": stored_obs(frozen, k_obs, obs["wrist_rgb"], obs["tactile"], obs["touch"], _relevance(obs)),
+        "next_obs": stored_obs(frozen, k_next, final["wrist_rgb"], final["tactile"], final["touch"],
+                               _relevance(final)),
         "base": carry.base / frozen.action_scale, "next_base": final_base / frozen.action_scale,
         "offset": offset, "reward": state.reward, "terminated": state.info["terminated"], "done": state.done,
         "success": state.metrics["success"]}
@@ -184,13 +185,14 @@ def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) ->
     rows, nxt = np.concatenate(rows), np.concatenate(nxt)
     rewards, terminated, done = (np.concatenate(x) for x in (rewards, terminated, done))
     k_obs, k_next = jax.random.split(rng)
-    wrist, tactile, relevance = (jnp.asarray(x) for x in (arrays.wrist_rgb, arrays.tactile, arrays.relevance))
+    wrist, tactile, touch, relevance = (jnp.asarray(x) for x in (arrays.wrist_rgb, arrays.tactile, arrays.touch,
+                                                                  arrays.relevance))
     actions = jnp.asarray(arrays.action_chunks[:, 0])
     offset = jnp.clip(actions[rows] / frozen.offset_scale, -1.0, 1.0)
     zeros = jnp.zeros_like(offset)
     store = jax.jit(stored_obs)  # one compiled encoder pass, not an op-by-op one, over every demonstration step
-    data = {"obs": store(frozen, k_obs, wrist[rows], tactile[rows], relevance[rows]),
-            "next_obs": store(frozen, k_next, wrist[nxt], tactile[nxt], relevance[nxt]),
+    data = {"obs": store(frozen, k_obs, wrist[rows], tactile[rows], touch[rows], relevance[rows]),
+            "next_obs": store(frozen, k_next, wrist[nxt], tactile[nxt], touch[nxt], relevance[nxt]),
             "base": zeros, "next_base": zeros, "offset": offset, "reward": jnp.asarray(rewards, jnp.float32),
             "terminated": jnp.asarray(terminated), "done": jnp.asarray(done),
             "success": jnp.asarray(terminated, jnp.float32)}
