@@ -142,6 +142,7 @@ def test_export_describes_itself(run, episode):
     assert spec["bc"] == record["bc"] and spec["chunk"] == 4 and spec["ensemble"] == {"enabled": True, "m": 0.01}
     assert spec["observation"]["wrist_rgb"]["shape"] == [SIZE, SIZE, 3]
     assert (spec["observation"]["tactile"]["dim"], spec["observation"]["tactile"]["baseline_readings"]) == (15, 5)
+    assert spec["observation"]["touch"]["used_by_policy"] and spec["observation"]["touch"]["dim"] == 4
     assert spec["action"]["names"] == record["dataset"]["action_names"]
     assert (spec["action"]["low"], spec["action"]["high"]) == (record["dataset"]["action_low"],
                                                               record["dataset"]["action_high"])

@@ -147,16 +147,16 @@ def test_plug_needs_both_prongs(envs):
 
 
 def _score_info(env, d):
-    """The info entries `_score` reads, for a state built in MuJoCo C (no drift, zero baseline)."""
+    """The info entries `_score` reads, for a state built in MuJoCo C (no drift, zero baseline, still hand)."""
     tool = env.task.privileged(env.mj_model, d, np.asarray(env.task.world.target_pos))["tool_pos"]
     return {"target_pos": jnp.asarray(env.task.world.target_pos), "tool_pos": jnp.asarray(tool),
             "tactile_drift": jnp.zeros(15), "tactile_baseline": jnp.zeros(15), "failed": jnp.array(False),
-            "held_steps": jnp.array(0, jnp.int32)}
+            "held_steps": jnp.array(0, jnp.int32), "executed": jnp.zeros(4)}
 
 
 def _scored(env, states):
     """Runs the env's `_score` over a sequence of MjData (one per control step); returns success per step."""
-    state = State(data=states[0], obs={}, reward=jnp.array(0.0), done=jnp.array(False), metrics={},
+    state = State(data=states[0], obs={"touch": jnp.zeros(4)}, reward=jnp.array(0.0), done=jnp.array(False), metrics={},
                   info=_score_info(env, states[0]))
     out = []
     for d in states:

@@ -89,6 +89,10 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
                         "input": "raw AnySkin readings [Bx, By, Bz] x 5 chips",
                         "baseline": "per-axis median of the first readings after reset, subtracted",
                         "baseline_readings": spaces.BASELINE_READINGS},
+            "touch": {"dim": spaces.TOUCH_MEMORY_DIM, "names": list(spaces.TOUCH_MEMORY_NAMES),
+                      "units": spaces.TOUCH_MEMORY_UNITS, "used_by_policy": c.use_tactile and c.touch_memory,
+                      "input": "kept by the bridge from the baseline-subtracted readings and the actions it "
+                               "returned (vital_jax.spaces.touch_memory_update)", "threshold_uT": spaces.TOUCH_UT},
         },
         "action": actions,
         "normalisation": normaliser.to_stats(),
