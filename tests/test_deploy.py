@@ -169,7 +169,8 @@ def test_residual_export_acts_like_the_simulator_actor(run, policy, episode, tmp
     export_policy(tmp_path, config, episode.params, normaliser, policy.spec["action"], "pick",
                   ResidualPart(config_io.to_dict(rl_config), actor, np.asarray(frozen.offset_scale)))
     spec = json.loads((tmp_path / "policy.json").read_text())
-    assert spec["parameters"] == {"base": "base_params.npz", "residual": "residual_params.npz"}
+    assert spec["parameters"] == {"base": "base_params.npz", "residual": "residual_params.npz",
+                                  "act": "act.jaxexport"}
     np.testing.assert_allclose(spec["residual"]["offset_scale"], 0.2 * np.asarray(stats["actions"]["max_abs"]),
                                rtol=1e-6)
     loaded = Policy.load(tmp_path)
@@ -213,6 +214,22 @@ def _first_kernel(arrays: dict) -> str:
 def test_load_refuses_a_broken_export(run, tmp_path, edit_spec, edit_arrays, match):
     with pytest.raises(ExportError, match=match):
         Policy.load(_edited_copy(run, tmp_path, edit_spec, edit_arrays))
+
+
+def test_load_refuses_an_artefact_that_is_not_this_policys(run, tmp_path):
+    """The ahead-of-time `act` is checked before use: unreadable bytes, or one traced for another network."""
+    out = _edited_copy(run, tmp_path)
+    (out / "act.jaxexport").write_bytes(b"not flatbuffers")
+    with pytest.raises(ExportError, match="not a readable jax.export artefact"):
+        Policy.load(out)
+    config, params, normaliser, _ = bc.load(run.dir)
+    wider = dataclasses.replace(config, model=dataclasses.replace(config.model, hidden=24))
+    other = bc.init(jax.random.PRNGKey(0), wider, normaliser)
+    spec = json.loads((run.export / "policy.json").read_text())
+    export_policy(tmp_path / "other", wider, other.params, normaliser, spec["action"], "pick")
+    shutil.copy(tmp_path / "other" / "act.jaxexport", out / "act.jaxexport")
+    with pytest.raises(ExportError, match="traced for"):
+        Policy.load(out)
 
 
 def test_bad_input_never_returns_an_action(policy, episode):

@@ -14,11 +14,13 @@ import numpy as np
 from vital_jax import config as config_io
 from vital_jax import spaces
 from vital_jax.agents import bc
+from vital_jax.agents import residual as residual_agent
 from vital_jax.data import Normaliser, write_json
+from vital_jax.deploy.aot import ACT_FILE, export_act, observation_example
 from vital_jax.deploy.format import (BASE_PARAMS, FORMAT_VERSION, POLICY_JSON, RESIDUAL_PARAMS, ExportError,
                                      save_params)
 from vital_jax.policy.ensemble import DEFAULT_M
-from vital_jax.policy.load import load_policy
+from vital_jax.policy.load import load_policy, make_actor
 
 ACTION_FIELDS = ("action_names", "action_units", "action_relative", "action_low", "action_high", "control_hz")
 
@@ -109,6 +111,14 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
         save_params(out_dir / RESIDUAL_PARAMS, residual.params)
         spec["residual"] = {"config": residual.config, "offset_scale": offset_scale.tolist()}
         spec["parameters"]["residual"] = RESIDUAL_PARAMS
+    rl_config = None if residual is None else config_io.from_dict(residual_agent.RLConfig, residual.config)
+    act, init_policy, act_params = make_actor(config, params, normaliser, rl_config,
+                                              None if residual is None else residual.params)
+    blob, platforms = export_act(act, act_params, observation_example(c), init_policy(None))
+    (out_dir / ACT_FILE).write_bytes(blob)
+    spec["parameters"]["act"] = ACT_FILE
+    spec["act"] = {"kind": "jax.export", "platforms": platforms, "jax_version": jax.__version__,
+                   "inputs": "jax.tree.leaves((parameters, observation, ensemble state)); see vital_jax.deploy.aot"}
     write_json(out_dir / POLICY_JSON, spec)
     return out_dir / POLICY_JSON
 

@@ -45,6 +45,7 @@ from vital_jax import config as config_io
 from vital_jax import spaces
 from vital_jax.agents import bc, residual
 from vital_jax.data import Normaliser
+from vital_jax.deploy.aot import load_act, observation_example
 from vital_jax.deploy.format import ExportError, load_params, read_policy_json
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
@@ -79,7 +80,10 @@ class Policy:
                                                      spec["residual"]["offset_scale"]):
             raise ExportError(f"{directory}: residual offset_scale disagrees with the normalisation statistics")
         self._params = jax.device_put(params)
-        self._act = jax.jit(act)
+        # The ahead-of-time artefact when the export has one (no Python model code traced here), else the actor.
+        artefact = spec["parameters"].get("act")
+        self._act = (load_act(directory / artefact, params, observation_example(config.model),
+                              self._init_ensemble(None)) if artefact and directory is not None else jax.jit(act))
         self._image_repeats = RepeatDetector("camera", self.safety.max_identical)
         self._tactile_repeats = RepeatDetector("skin", self.safety.max_identical)
         self.reset()
