@@ -7,11 +7,17 @@ backward, Adam) at each preset's batch size and image size. Records: `preset`, `
 `image_size`, `params`, `samples_per_s`, `flops_per_sample` (XLA's count for the network's forward +
 backward; augmentation and the optimiser excluded), `peak_fraction` (achieved FLOP/s over the measured
 fp32 matmul peak), `compile_s`.
+
+`--parts` also profiles the cpu preset's step part by part, each part jit-compiled and timed alone at the
+preset's batch: sampling the batch, augmentation, the image encoder's forward + backward, the tactile MLP's,
+the transformer and action head's, and the Adam update. Each part record carries XLA's FLOPs and bytes
+accessed, the time, and the achieved GFLOP/s as a fraction of the peak: where the step's time goes.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import tempfile
 import time
 from pathlib import Path
@@ -20,10 +26,12 @@ from bench_data import synthetic_dataset
 from common import matmul_gflops, setup_logging
 
 import jax
+import jax.numpy as jnp
+import optax
 
 from vital_jax.agents import bc
-from vital_jax.data import load_dataset, write_json
-from vital_jax.models import param_count, train_step_flops_per_sample
+from vital_jax.data import load_dataset, sample_batch, write_json
+from vital_jax.models import BCPolicy, param_count, train_step_flops_per_sample
 
 
 def bench(preset: str, method: str, data_dir: Path, steps: int) -> dict:
@@ -46,6 +54,80 @@ def bench(preset: str, method: str, data_dir: Path, steps: int) -> dict:
             "compile_s": compile_s, "steps": steps}
 
 
+def _cost(compiled) -> tuple[float, float]:
+    analysis = compiled.cost_analysis()
+    programs = analysis if isinstance(analysis, (list, tuple)) else [analysis]
+    return (sum(p.get("flops", 0.0) for p in programs), sum(p.get("bytes accessed", 0.0) for p in programs))
+
+
+def _time_part(name: str, function, args: tuple, repeats: int, peak: float) -> dict:
+    compiled = jax.jit(function).lower(*args).compile()
+    flops, bytes_accessed = _cost(compiled)
+    jax.block_until_ready(compiled(*args))
+    start = time.perf_counter()
+    for _ in range(repeats):
+        out = compiled(*args)
+    jax.block_until_ready(out)
+    seconds = (time.perf_counter() - start) / repeats
+    return {"part": name, "ms": 1e3 * seconds, "gflop": flops / 1e9, "mbytes": bytes_accessed / 1e6,
+            "gflop_s": flops / seconds / 1e9, "peak_fraction": flops / seconds / (peak * 1e9)}
+
+
+def profile_parts(method: str, data_dir: Path, peak: float, repeats: int = 10) -> list[dict]:
+    """The cpu preset's train step of `method`, part by part (see the module docstring)."""
+    config = bc.bc_preset("cpu", method, action_dim=4)
+    c = config.model
+    data = load_dataset(data_dir, chunk=c.chunk, image_size=c.image_size)
+    arrays = jax.device_put(data.arrays)
+    state = bc.init(jax.random.PRNGKey(0), config, data.normaliser())
+    key = jax.random.PRNGKey(1)
+    batch = jax.jit(sample_batch, static_argnums=2)(key, arrays, config.batch_size)
+    augment = functools.partial(bc.model_inputs, config, state.normaliser)
+    inputs = jax.jit(augment)(batch["wrist_rgb"], batch["tactile"], batch["touch"], batch["relevance"], key)
+    model = BCPolicy(c)
+    params = state.params
+
+    def image_part(params, images):
+        def loss(p):
+            return jnp.sum(model.apply(p, images, method=lambda m, x: m.image_encoder(x)))
+        return jax.grad(loss)(params)
+
+    def tactile_part(params, tactile):
+        def loss(p):
+            return jnp.sum(model.apply(p, tactile, method=lambda m, x: m.tactile_encoder(x)))
+        return jax.grad(loss)(params)
+
+    image_features, tactile_features = model.apply(params, **inputs, method=BCPolicy.encode)
+
+    def transformer_part(params, image_features, tactile_features, rng):
+        def loss(p, i, t):
+            chunks = model.apply(p, i, t, deterministic=False, rngs={"dropout": rng},
+                                 method=BCPolicy.actions_from_features)
+            return jnp.mean(jnp.square(chunks))
+        return jax.grad(loss, argnums=(0, 1, 2))(params, image_features, tactile_features)
+
+    grads = jax.tree.map(jnp.ones_like, params)
+    optimizer = optax.adam(config.learning_rate)
+
+    def adam_part(params, opt_state, grads):
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state
+
+    parts = [("sample batch", functools.partial(sample_batch, batch_size=config.batch_size), (key, arrays)),
+             ("augment + normalise", augment, (batch["wrist_rgb"], batch["tactile"], batch["touch"],
+                                               batch["relevance"], key)),
+             ("image encoder fwd+bwd", image_part, (params, inputs["wrist_rgb"])),
+             ("transformer + head fwd+bwd", transformer_part, (params, image_features, tactile_features, key)),
+             ("adam", adam_part, (params, state.opt_state, grads))]
+    if c.use_tactile:
+        parts.insert(3, ("tactile MLP fwd+bwd", tactile_part, (params, inputs["tactile"])))
+    records = [{"preset": "cpu", "method": method, "batch": config.batch_size, **_time_part(n, f, a, repeats, peak)}
+               for n, f, a in parts]
+    whole = _time_part("whole train step", lambda s, a: bc.train_step.__wrapped__(config, s, a), (state, arrays),
+                       repeats, peak)
+    return records + [{"preset": "cpu", "method": method, "batch": config.batch_size, **whole}]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=("cpu", "paper"))
@@ -53,6 +135,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, nargs=2, default=[20, 2], metavar=("CPU", "PAPER"),
                         help="timed steps per preset")
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--parts", action="store_true", help="also profile the cpu preset's step part by part")
     args = parser.parse_args()
     log = setup_logging()
     peak = matmul_gflops()
@@ -73,8 +156,19 @@ def main() -> None:
     for r in records:
         print(f"{r['preset']:6s} {r['method']:9s} {r['params'] / 1e6:7.2f}M {r['batch']:5d} {r['image_size']:4d} "
               f"{r['samples_per_s']:10.1f} {r['flops_per_sample'] / 1e6:12.1f} {100 * r['peak_fraction']:7.1f}%")
+    parts = []
+    if args.parts:
+        with tempfile.TemporaryDirectory() as tmp:
+            data_dir = synthetic_dataset(Path(tmp) / "cpu", bc.bc_preset("cpu", "baku", 4).model.image_size)
+            for method in args.methods:
+                parts += profile_parts(method, data_dir, peak)
+        print(f"{'method':9s} {'part':28s} {'ms':>8s} {'GFLOP':>7s} {'MB':>8s} {'GFLOP/s':>8s} {'of peak':>8s}")
+        for r in parts:
+            print(f"{r['method']:9s} {r['part']:28s} {r['ms']:8.2f} {r['gflop']:7.3f} {r['mbytes']:8.1f} "
+                  f"{r['gflop_s']:8.1f} {100 * r['peak_fraction']:7.1f}%")
     if args.json:
-        write_json(args.json, {"records": records, "devices": [str(d) for d in jax.devices()]})
+        write_json(args.json, {"records": records, "parts": parts, "peak_gflops": peak,
+                               "devices": [str(d) for d in jax.devices()]})
         log.info("wrote %s", args.json)
 
 

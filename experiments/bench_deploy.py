@@ -3,7 +3,9 @@
   python experiments/bench_deploy.py --json runs/bench_deploy.json [--calls 300] [--presets cpu paper]
 
 For each preset it exports randomly initialised parameters (the timing does not depend on training), loads the
-export with `Policy.load`, times the first `act` (compilation included: first_call_s), warms up, then times
+export with `Policy.load` twice — running the ahead-of-time artefact (act "jax.export", the default) and, with
+the artefact's entry removed, the actor traced and jit-compiled at load (act "jit") — times the first `act`
+(compilation included: first_call_s; load_s is Policy.load itself), warms up, then times
 `calls` more `act` calls on fresh images at the training size and at a 480 x 640 camera frame (which adds the
 crop and resize). Each record: preset, input, image_size, p50_ms, p99_ms, mean_ms, max_ms, first_call_s,
 calls, gflop_per_act (XLA's count for the compiled step), the achieved GFLOP/s at the median and as a fraction
@@ -101,10 +103,29 @@ def time_calls(policy: Policy, shape: tuple[int, int], calls: int, rng: np.rando
     return seconds
 
 
+def load_without_artefact(directory: Path) -> Policy:
+    """The export at `directory` loaded as if it had no ahead-of-time artefact (the actor jit-compiled here)."""
+    spec_path = directory / "policy.json"
+    spec = json.loads(spec_path.read_text())
+    del spec["parameters"]["act"]
+    spec_path.write_text(json.dumps(spec))
+    return Policy.load(directory)
+
+
 def bench_preset(preset: str, calls: int, peak: float) -> list[dict]:
-    rng = np.random.default_rng(0)
+    records = []
     with tempfile.TemporaryDirectory() as tmp:
-        policy = Policy.load(initialised_export(preset, Path(tmp)))
+        directory = initialised_export(preset, Path(tmp))
+        for act in ("jax.export", "jit"):
+            start = time.perf_counter()
+            policy = Policy.load(directory) if act == "jax.export" else load_without_artefact(directory)
+            load_s = time.perf_counter() - start
+            records += [{"act": act, "load_s": load_s, **r} for r in bench_policy(policy, preset, calls, peak)]
+    return records
+
+
+def bench_policy(policy: Policy, preset: str, calls: int, peak: float) -> list[dict]:
+    rng = np.random.default_rng(0)
     size = policy.image_size
     policy.reset()
     for reading in rng.normal(0.0, 2.0, (policy.baseline_readings, policy.tactile_dim)).astype(np.float32):
@@ -137,10 +158,10 @@ def main() -> None:
     peak = matmul_peak_gflop_s()
     records = [record for preset in args.presets for record in bench_preset(preset, args.calls, peak)]
     print(f"matmul peak {peak:.0f} GFLOP/s")
-    print(f"{'preset':8} {'input':22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'first call s':>13} "
+    print(f"{'preset':8} {'act':10} {'input':22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'first call s':>13} "
           f"{'GFLOP':>6} {'of peak':>8} {'load':>6}")
     for r in records:
-        print(f"{r['preset']:8} {r['input']:22} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.2f} "
+        print(f"{r['preset']:8} {r['act']:10} {r['input']:22} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.2f} "
               f"{r['first_call_s']:13.2f} {r['gflop_per_act']:6.2f} {r['fraction_of_peak']:8.0%} "
               f"{r['load_average_1min']:6.2f}")
     args.json.parent.mkdir(parents=True, exist_ok=True)

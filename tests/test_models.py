@@ -250,3 +250,21 @@ def test_flops_per_sample_count_forward_and_backward():
     # a forward-only count would give about 1.
     ratio = train_step_flops_per_sample(TINY, BATCH) / forward_conv_flops(TINY)
     assert 1.8 < ratio < 3.5, ratio
+
+
+@pytest.mark.parametrize("side", [32, 17])
+def test_stem_max_pool_gradient_is_autodiffs(side):
+    """The hand-written backward pass of the stem's max-pool against JAX's own gradient of nn.max_pool:
+    on tie-free inputs, and through a ReLU (whose zeros tie), at an even and an odd size."""
+    from flax import linen as nn
+
+    from vital_jax.models.resnet import stem_max_pool
+
+    x = jax.random.normal(jax.random.PRNGKey(side), (2, side, side, 3))
+    reference = lambda v: nn.max_pool(v, (3, 3), (2, 2), padding=((1, 1), (1, 1)))  # noqa: E731
+    np.testing.assert_array_equal(stem_max_pool(x), reference(x))
+    weights = jax.random.normal(jax.random.PRNGKey(1), reference(x).shape)
+    for inner in (lambda v: v, jax.nn.relu):
+        got = jax.grad(lambda v: jnp.sum(weights * stem_max_pool(inner(v))))(x)
+        want = jax.grad(lambda v: jnp.sum(weights * reference(inner(v))))(x)
+        np.testing.assert_allclose(got, want, atol=1e-6)

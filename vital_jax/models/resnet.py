@@ -49,6 +49,41 @@ class BasicBlock(nn.Module):
         return nn.relu(y + residual)
 
 
+def _stem_pool(x: jnp.ndarray) -> jnp.ndarray:
+    return nn.max_pool(x, (3, 3), (2, 2), padding=((1, 1), (1, 1)))
+
+
+@jax.custom_vjp
+def stem_max_pool(x: jnp.ndarray) -> jnp.ndarray:
+    """ResNet's 3x3 / 2 max-pool with padding 1: (N, H, W, C) -> (N, ceil(H / 2), ceil(W / 2), C).
+
+    The forward pass is `nn.max_pool`; the backward pass is written out because XLA's CPU gradient of a
+    pooling window (select-and-scatter) took 49 ms of the cpu preset's 176 ms encoder step at batch 64, and
+    nine masked strided adds take 10 (README, "Behaviour cloning": the step profile). Where a window's
+    maximum is tied, every tied input gets the gradient (a subgradient as valid as picking one); after the
+    stem's ReLU the ties are zeros, whose gradient the ReLU stops anyway."""
+    return _stem_pool(x)
+
+
+def _stem_max_pool_fwd(x):
+    y = _stem_pool(x)
+    return y, (x, y)
+
+
+def _stem_max_pool_bwd(residuals, grad):
+    x, y = residuals
+    padded = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)), constant_values=-jnp.inf)
+    rows, cols = y.shape[1], y.shape[2]
+    grad_padded = jnp.zeros_like(padded)
+    for i in range(3):
+        for j in range(3):
+            window = (slice(None), slice(i, i + 2 * rows, 2), slice(j, j + 2 * cols, 2))
+            grad_padded = grad_padded.at[window].add(jnp.where(padded[window] == y, grad, 0.0))
+    return (grad_padded[:, 1:1 + x.shape[1], 1:1 + x.shape[2]],)
+
+
+stem_max_pool.defvjp(_stem_max_pool_fwd, _stem_max_pool_bwd)
+
 POOLS = ("mean", "spatial_softmax")
 
 
@@ -101,7 +136,7 @@ class ResNetEncoder(nn.Module):
         x = (x - jnp.asarray(RGB_MEAN)) / jnp.asarray(RGB_STD)
         x = nn.Conv(self.width, (7, 7), 2, padding=3, use_bias=False, name="stem_conv")(x)
         x = nn.relu(group_norm(self.width, name="stem_norm")(x))
-        x = nn.max_pool(x, (3, 3), (2, 2), padding=((1, 1), (1, 1)))
+        x = stem_max_pool(x)
         for stage, blocks in enumerate(self.stage_sizes):
             for block in range(blocks):
                 strides = 2 if stage > 0 and block == 0 else 1

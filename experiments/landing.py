@@ -1,0 +1,79 @@
+"""Where an insertion fails: how far from the hole the tool first touches, how far it then searches, how hard
+it presses — for a trained policy and for the demonstrations it was cloned from.
+
+  python experiments/landing.py --checkpoint runs/usb/bc [--data runs/usb/demos] [--episodes 16] [--json FILE]
+
+Per episode: `lateral_at_touch_mm`, the tool point's distance from the hole's axis at the first observation
+whose touch memory says touched (`vital_jax.spaces.touch_memory_update`); `search_mm`, the largest lateral
+move the memory holds after it; `peak_uT`, the strongest tactile channel; `min_height_mm`, the tool point's
+lowest height over the hole's bottom (the task's depth: still on the rim; 0: seated); `success`. With
+--data the same for the demonstrations (their privileged poses). Prints medians and writes every episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from common import setup_logging
+
+import numpy as np
+
+from vital_jax import spaces
+from vital_jax.data import iter_episodes, read_metadata, write_json
+from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
+from vital_jax.policy.load import load_policy
+
+
+def episode_record(tactile, touch, tool_pos, goal_pos, success) -> dict:
+    lateral = np.linalg.norm(tool_pos[:, :2] - goal_pos[:, :2], axis=1)
+    touched = np.flatnonzero(touch[:, 0] > 0)
+    first = int(touched[0]) if len(touched) else None
+    return {"touched_at": first, "lateral_at_touch_mm": None if first is None else 1e3 * float(lateral[first]),
+            "search_mm": 1e3 * float(np.abs(touch[:, 1:3]).max()), "peak_uT": float(np.abs(tactile).max()),
+            "min_height_mm": 1e3 * float((tool_pos[:, 2] - goal_pos[:, 2]).min()), "success": bool(success)}
+
+
+def summary(records: list[dict]) -> dict:
+    def median(key):
+        values = [r[key] for r in records if r[key] is not None]
+        return float(np.median(values)) if values else None
+    return {"episodes": len(records), "successes": sum(r["success"] for r in records),
+            "touched": sum(r["touched_at"] is not None for r in records),
+            **{f"median_{k}": median(k) for k in ("lateral_at_touch_mm", "search_mm", "peak_uT", "min_height_mm")}}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, required=True, help="a BC or RL run directory")
+    parser.add_argument("--data", type=Path, default=None, help="its 6 Hz demonstrations, for comparison")
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    log = setup_logging()
+    policy = load_policy(args.checkpoint)
+    env = eval_env(policy.task, "in_domain", policy_env_config(policy), args.episodes)
+    result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params,
+                      keep=("tactile", "touch"))
+    out = {"checkpoint": str(args.checkpoint), "policy": [
+        episode_record(e["tactile"], e["touch"], e["privileged"]["tool_pos"], e["privileged"]["goal_pos"],
+                       e["success"]) for e in result["episodes_data"]]}
+    if args.data is not None:
+        metadata = read_metadata(args.data)
+        out["data"] = str(args.data)
+        out["demonstrations"] = [
+            episode_record(e["tactile"], spaces.episode_touch_memory(e["tactile"], e["actions"]),
+                           e["privileged_tool_pos"], e["privileged_goal_pos"], e["success"])
+            for e in iter_episodes(args.data, metadata)]
+    for name in ("policy", "demonstrations"):
+        if name in out:
+            out[f"{name}_summary"] = summary(out[name])
+            log.info("%s: %s", name, out[f"{name}_summary"])
+    if args.json:
+        write_json(args.json, out)
+        log.info("wrote %s", args.json)
+
+
+if __name__ == "__main__":
+    main()
