@@ -8,6 +8,8 @@
   DIR/base_params.npz      the BC network's parameters: one array per leaf, named by its path in the flax
                            parameter tree joined with "/" (e.g. "params/action_head/...")
   DIR/residual_params.npz  the residual actor's parameters, only with a residual part
+  DIR/act.jaxexport        the actor compiled ahead of time (`vital_jax.deploy.aot`; parameters.act names it,
+                           optional: an export without it runs the actor traced at load)
 
 Arrays are read with np.load(allow_pickle=False) and checked leaf by leaf against the shapes of the network
 the config builds, so loading needs neither Orbax, nor the optimiser state, nor the simulator. Writing is

@@ -21,7 +21,8 @@ What the bridge does at each `act`, in this order, before anything reaches the n
      `load_dataset` does to simulator frames (square already) when the model's size differs;
   4. runs the one jit-compiled step of the simulator evaluation's actor (`vital_jax.policy.load.make_actor`:
      `bc_actor`, i.e. `bc_chunk` -> `temporal_ensemble`; or, for an RL export, `residual_actor`: the same base
-     plus the residual offset), with the ensembling buffer kept on the device between calls;
+     plus the residual offset) — from the export's ahead-of-time artefact when it has one
+     (`vital_jax.deploy.aot`) — with the ensembling buffer kept on the device between calls;
   5. checks the action is finite and clips it to the exported per-step limits.
 A failed check raises an `UnsafeInput` (a ValueError) and leaves the ensembling state untouched.
 
