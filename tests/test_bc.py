@@ -12,7 +12,7 @@ import pytest
 
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
-from vital_jax.agents import bc
+from vital_jax.agents import bc, residual
 from vital_jax.data import DatasetWriter, load_dataset, sample_batch
 from vital_jax.runs import RunMismatch
 from vital_jax.train import train_bc
@@ -49,6 +49,20 @@ def test_methods_are_configs():
     assert config_io.override(vital, ["model.layers=2", "iterations=7"]).model.layers == 2
     with pytest.raises(ValueError, match="no field 'layer'"):
         config_io.override(vital, ["model.layer=2"])
+    # Overrides are refused before any work, naming the field (the hostile values of the hardening issue).
+    for assignment, match in [("model=3", "'model' is a section"), ("iterations=-5", "iterations must be > 0"),
+                              ("checkpoint_every=0", "checkpoint_every must be > 0"),
+                              ("learning_rate=nan", "learning_rate must be finite"),
+                              ("learning_rate=inf", "learning_rate must be finite"),
+                              ("batch_size=many", "invalid literal"), ("seed.x=1", "'seed' is a value"),
+                              ("eval_every=-1", "eval_every must be >= 0")]:
+        with pytest.raises(ValueError, match=match):
+            config_io.override(vital, [assignment])
+    rl = residual.rl_preset("cpu", "vital")
+    for assignment, match in [("discount=1.5", "discount must be in"), ("utd=0", "utd must be > 0"),
+                              ("offset_fraction=-0.1", "offset_fraction must be in"), ("tau=nan", "finite")]:
+        with pytest.raises(ValueError, match=match):
+            config_io.override(rl, [assignment])
 
 
 def test_update_changes_params_and_is_deterministic(data_dir):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from typing import Any
 
@@ -30,6 +31,26 @@ def from_dict(cls, values: dict):
         else:
             kwargs[name] = value
     return cls(**kwargs)
+
+
+def check_fields(config, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = (),
+                 fractions: tuple[str, ...] = ()) -> None:
+    """Raises ValueError naming the field when a float field of `config` is NaN or infinite, a `positive` one
+    is not > 0, a `non_negative` one is < 0, or a `fractions` one is outside [0, 1]. For `__post_init__`."""
+    name = type(config).__name__
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{name}.{field.name} must be finite, got {value}")
+    for field in positive:
+        if not getattr(config, field) > 0:
+            raise ValueError(f"{name}.{field} must be > 0, got {getattr(config, field)}")
+    for field in non_negative:
+        if not getattr(config, field) >= 0:
+            raise ValueError(f"{name}.{field} must be >= 0, got {getattr(config, field)}")
+    for field in fractions:
+        if not 0.0 <= getattr(config, field) <= 1.0:
+            raise ValueError(f"{name}.{field} must be in [0, 1], got {getattr(config, field)}")
 
 
 def _parse(text: str, current: Any) -> Any:
@@ -60,10 +81,15 @@ def _replace_path(config, path: list[str], text: str, assignment: str):
         raise ValueError(f"override {assignment!r}: {type(config).__name__} has no field {path[0]!r}; "
                          f"fields: {sorted(names)}")
     current = getattr(config, path[0])
+    if dataclasses.is_dataclass(current) and len(path) == 1:
+        fields = sorted(f.name for f in dataclasses.fields(current))
+        raise ValueError(f"override {assignment!r}: {path[0]!r} is a section, set one of its fields "
+                         f"({path[0]}.{fields[0]}=..., fields: {fields})")
+    if len(path) > 1 and not dataclasses.is_dataclass(current):
+        raise ValueError(f"override {assignment!r}: {path[0]!r} is a value, not a section")
     if len(path) > 1:
         return dataclasses.replace(config, **{path[0]: _replace_path(current, path[1:], text, assignment)})
     try:
-        value = _parse(text, current)
-    except ValueError as error:
+        return dataclasses.replace(config, **{path[0]: _parse(text, current)})
+    except ValueError as error:  # a value that does not parse, or that the config's checks refuse
         raise ValueError(f"override {assignment!r}: {error}") from None
-    return dataclasses.replace(config, **{path[0]: value})

@@ -22,7 +22,7 @@ from flax import struct
 
 from vital_jax import spaces
 from vital_jax.augment import AugmentConfig, augment
-from vital_jax.config import from_dict
+from vital_jax.config import check_fields, from_dict
 from vital_jax.data import DatasetArrays, Normaliser, sample_batch
 from vital_jax.models import BCModelConfig, BCPolicy, bc_model_preset
 from vital_jax.runs import Checkpointer, read_run_json
@@ -59,6 +59,8 @@ class BCConfig:
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        check_fields(self, positive=("learning_rate", "batch_size", "iterations", "log_every", "checkpoint_every",
+                                     "eval_episodes"), non_negative=("eval_every",))
         if self.model.use_tactile != (self.method != "baku"):
             raise ValueError(f"method {self.method!r} {'uses' if self.method != 'baku' else 'does not use'} "
                              f"tactile, but model.use_tactile is {self.model.use_tactile}")

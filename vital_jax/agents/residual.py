@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from vital_jax.config import check_fields
 from vital_jax.models.rl import CriticEnsemble, SquashedActor
 from vital_jax.runs import Checkpointer
 
@@ -95,6 +96,12 @@ class RLConfig:
             raise ValueError(f"replay must be 'pixels' or 'features', got {self.replay!r}")
         if not 1 <= self.target_members <= self.critic_members:
             raise ValueError(f"target_members must be in 1..critic_members={self.critic_members}")
+        check_fields(self, positive=("num_worlds", "env_steps", "utd", "batch_size", "n_step", "actor_lr",
+                                     "critic_lr", "feature_copies", "log_every", "checkpoint_every", "eval_episodes",
+                                     "noise_steps"),
+                     non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "warmup_steps",
+                                   "actor_warmup_steps", "eval_every", "tau"),
+                     fractions=("discount", "tau", "offset_fraction", "demo_fraction"))
 
 
 def rl_preset(preset: str, method: str) -> RLConfig:
