@@ -103,3 +103,22 @@ def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
     assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, final)))
     with pytest.raises(RunMismatch, match="different bc"):
         train_bc(dataclasses.replace(config, learning_rate=1e-3), "pick", data_dir, tmp_path / "whole", ())
+
+
+def test_resume_drops_a_torn_metrics_line_and_a_killed_save(tmp_path):
+    """What a SIGKILL leaves: the last metrics line cut short, and Orbax's temporary directory of a save."""
+    from vital_jax.runs import TMP_MARKER, Checkpointer, truncate_metrics
+
+    metrics = tmp_path / "metrics.jsonl"
+    metrics.write_text('{"step": 1, "loss": 0.5}\n{"step": 2, "loss": 0.4}\n{"step": 3, "lo')
+    truncate_metrics(metrics, "step", 2)
+    assert metrics.read_text() == '{"step": 1, "loss": 0.5}\n{"step": 2, "loss": 0.4}\n'
+    metrics.write_text('{"step": 1}\n{"ste\n{"step": 3}\n')
+    with pytest.raises(ValueError, match="line 2 is not JSON"):
+        truncate_metrics(metrics, "step", 3)
+    torn = tmp_path / "checkpoints" / f"5.{TMP_MARKER}-123"
+    torn.mkdir(parents=True)
+    (torn / "partial").write_text("x")
+    checkpointer = Checkpointer(tmp_path)
+    assert not torn.exists() and checkpointer.latest_step() is None
+    checkpointer.close()

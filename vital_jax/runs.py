@@ -26,7 +26,11 @@ class Checkpointer:
     def __init__(self, run_dir: Path, max_to_keep: int = 2):
         options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
                                                enable_async_checkpointing=False)
-        self.manager = ocp.CheckpointManager(Path(run_dir).resolve() / "checkpoints", options=options)
+        directory = Path(run_dir).resolve() / "checkpoints"
+        # A save killed midway leaves Orbax's temporary directory; it is never a checkpoint, so it goes.
+        for torn in directory.glob(f"*{TMP_MARKER}*") if directory.is_dir() else ():
+            shutil.rmtree(torn, ignore_errors=True)
+        self.manager = ocp.CheckpointManager(directory, options=options)
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
@@ -50,6 +54,9 @@ class Checkpointer:
 
     def close(self) -> None:
         self.manager.close()
+
+
+TMP_MARKER = "orbax-checkpoint-tmp"
 
 
 class RunMismatch(ValueError):
@@ -95,6 +102,15 @@ def truncate_metrics(path: Path, key: str, last: int) -> None:
     """Drops the records of RUN/metrics.jsonl whose `key` (step, iteration) is past `last`: a resumed run
     recomputes them from the checkpoint at `last`."""
     path = Path(path)
-    if path.exists():
-        kept = [line for line in path.read_text().splitlines() if json.loads(line)[key] <= last]
-        path.write_text("".join(line + "\n" for line in kept))
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines()
+    records = []
+    for number, line in enumerate(lines, 1):
+        try:
+            records.append((json.loads(line), line))
+        except json.JSONDecodeError:
+            if number < len(lines):  # only the last line can be torn (a write cut short by a kill)
+                raise ValueError(f"{path}: line {number} is not JSON: {line[:80]!r}") from None
+    kept = [line for record, line in records if record[key] <= last]
+    path.write_text("".join(line + "\n" for line in kept))
