@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import jax
@@ -103,6 +104,10 @@ def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
     assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, final)))
     with pytest.raises(RunMismatch, match="different bc"):
         train_bc(dataclasses.replace(config, learning_rate=1e-3), "pick", data_dir, tmp_path / "whole", ())
+    other = tmp_path / "other_data"
+    shutil.copytree(data_dir, other)
+    with pytest.raises(RunMismatch, match="different data"):
+        train_bc(config, "pick", other, tmp_path / "whole", ())
 
 
 def test_resume_drops_a_torn_metrics_line_and_a_killed_save(tmp_path):

@@ -56,7 +56,7 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
     record = {"task": task, "data": relative_path(run_dir, data_dir), "bc": config_io.to_dict(config),
               "env": config_io.to_dict(env_config),
               "dataset": {k: v for k, v in metadata.items() if k != "episodes"}}
-    start_run(run_dir, record, ("task", "bc"), data_dir / "stats.json")
+    start_run(run_dir, record, ("task", "bc", "data"), data_dir / "stats.json")
     data = load_dataset(data_dir, chunk=config.model.chunk, history=config.model.history,
                         image_size=config.model.image_size)
     arrays = jax.device_put(data.arrays)

@@ -51,7 +51,7 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
     env_config = config_io.from_dict(EnvConfig, bc_run["env"])
     record = {"task": task, "bc_run": relative_path(run_dir, bc_dir), "data": relative_path(run_dir, data_dir),
               "rl": config_io.to_dict(rl_config), "env": config_io.to_dict(env_config)}
-    start_run(run_dir, record, ("rl", "bc_run"), bc_dir / "stats.json")
+    start_run(run_dir, record, ("task", "rl", "bc_run", "data"), bc_dir / "stats.json")
     frozen = make_frozen(bc_config, rl_config, bc_params, normaliser)
     env = rl_env(task, env_config, rl_config.num_worlds)
     iterations = -(-rl_config.env_steps // rl_config.num_worlds)
