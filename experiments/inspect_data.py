@@ -21,7 +21,7 @@ from vital_jax.data.format import read_episode
 def inspect(directory: Path) -> dict:
     """Reads every episode (validating it); returns the report. Raises DatasetError on the first problem."""
     metadata = read_metadata(directory)
-    read_stats(directory / "stats.json")
+    read_stats(directory / "stats.json", {"actions": len(metadata["action_names"]), "tactile": metadata["tactile_dim"]})
     fields, lengths, successes = {}, [], 0
     for entry in metadata["episodes"]:
         episode = read_episode(directory, entry, metadata)

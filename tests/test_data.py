@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -50,6 +51,26 @@ def dataset(tmp_path_factory):
         writer.add(episode)
     writer.close()
     return path, episodes
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda s: "{not json", "not valid JSON"),
+    (lambda s: {**s, "actions": {**s["actions"], "mean": s["actions"]["mean"][:-1]}}, r"actions\.mean has 4 values, "
+                                                                                      r"expected 5"),
+    (lambda s: {**s, "tactile": {**s["tactile"], "std": [float("nan")] * 15}}, r"tactile\.std holds NaN"),
+    (lambda s: {**s, "tactile": {**s["tactile"], "std": [-1.0] * 15}}, r"tactile\.std must be non-negative"),
+    (lambda s: {**s, "actions": {**s["actions"], "max": "big"}}, r"actions\.max must be a list of numbers"),
+    (lambda s: {**s, "actions": {**s["actions"], "min": [9.0] * 5}}, r"actions\.min exceeds"),
+    (lambda s: {"tactile": s["tactile"]}, "missing group 'actions'"),
+])
+def test_bad_stats_are_refused_naming_the_field(dataset, tmp_path, edit, match):
+    path, _ = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(path, copy)
+    edited = edit(json.loads((copy / "stats.json").read_text()))
+    (copy / "stats.json").write_text(edited if isinstance(edited, str) else json.dumps(edited))
+    with pytest.raises(DatasetError, match=match):
+        load_dataset(copy)
 
 
 def test_round_trip_and_stats(dataset):

@@ -75,7 +75,8 @@ def load_dataset(path: Path, chunk: int = 10, history: int = 1, image_size: int 
     if chunk < 1 or history < 1:
         raise ValueError(f"chunk and history must be at least 1, got chunk={chunk}, history={history}")
     metadata = read_metadata(path)
-    stats = read_stats(path / "stats.json")
+    stats = read_stats(path / "stats.json", {"actions": len(metadata["action_names"]),
+                                              "tactile": metadata["tactile_dim"]})
     relative = np.asarray(metadata["action_relative"], bool)
     parts = {k: [] for k in ("wrist_rgb", "relevance", "tactile", "touch", "action_chunks", "chunk_valid",
                              "history_index", "episode")}

@@ -80,14 +80,40 @@ class Normaliser:
         return (tactile - self.tactile_mean) / self.tactile_std
 
 
-def read_stats(path: Path) -> dict:
-    """Reads a stats.json (of a dataset or a checkpoint)."""
+def read_stats(path: Path, dims: dict[str, int] | None = None) -> dict:
+    """Reads and checks a stats.json (of a dataset or a checkpoint): every group's mean, std, min, max and
+    max_abs are lists of finite numbers of one length (`dims[group]` when given, e.g. {"actions": 5,
+    "tactile": 15}), std and max_abs non-negative, min <= max. DatasetError naming the file and the field."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: normalisation statistics not found")
-    stats = json.loads(path.read_text())
+    try:
+        stats = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise DatasetError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(stats, dict):
+        raise DatasetError(f"{path}: expected an object of groups, got {type(stats).__name__}")
     for group in ("actions", "tactile"):
+        if not isinstance(stats.get(group), dict):
+            raise DatasetError(f"{path}: missing group {group!r}")
+        arrays = {}
         for key in ("mean", "std", "min", "max", "max_abs"):
-            if key not in stats.get(group, {}):
+            if key not in stats[group]:
                 raise DatasetError(f"{path}: missing {group}.{key}")
+            value = stats[group][key]
+            if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                      for v in value):
+                raise DatasetError(f"{path}: {group}.{key} must be a list of numbers")
+            arrays[key] = np.asarray(value, np.float64)
+            if not np.all(np.isfinite(arrays[key])):
+                raise DatasetError(f"{path}: {group}.{key} holds NaN or Inf")
+        want = (dims or {}).get(group, len(arrays["mean"]))
+        wrong = [k for k, v in arrays.items() if v.shape != (want,)]
+        if wrong:
+            raise DatasetError(f"{path}: {group}.{wrong[0]} has {len(arrays[wrong[0]])} values, expected {want}")
+        for key in ("std", "max_abs"):
+            if np.any(arrays[key] < 0):
+                raise DatasetError(f"{path}: {group}.{key} must be non-negative")
+        if np.any(arrays["min"] > arrays["max"]):
+            raise DatasetError(f"{path}: {group}.min exceeds {group}.max")
     return stats
