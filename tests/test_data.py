@@ -18,6 +18,8 @@ from vital_jax.data.sim import episode_from_rollout, sim_metadata
 from vital_jax.envs import Batched, make_env
 
 SIZE, TACTILE = 8, 15
+# Per-step limits of a teleoperated arm at 6-30 Hz: 1 cm, 0.1 rad; the gripper's absolute 0..1.
+SYNTHETIC_LOW, SYNTHETIC_HIGH = [-0.01, -0.01, -0.01, -0.1, 0.0], [0.01, 0.01, 0.01, 0.1, 1.0]
 
 
 def synthetic_metadata(gripper: bool = True) -> dict:
@@ -25,7 +27,8 @@ def synthetic_metadata(gripper: bool = True) -> dict:
     return {"task": "pick", "setting": "in_domain", "source": {"kind": "test"}, "control_hz": 30.0,
             "image_size": SIZE, "wrist_intrinsics": {"fx": 1.0, "fy": 1.0, "cx": 4.0, "cy": 4.0},
             "action_names": ["dx", "dy", "dz", "dyaw", "gripper"][:n], "action_units": ["m"] * n,
-            "action_relative": [True] * 4 + [False] * (n - 4), "action_low": [-1.0] * n, "action_high": [1.0] * n,
+            "action_relative": [True] * 4 + [False] * (n - 4), "action_low": SYNTHETIC_LOW[:n],
+            "action_high": SYNTHETIC_HIGH[:n],
             "tactile_dim": TACTILE, "tactile_units": "uT", "mask": {"kind": "seg", "relevant": [1, 2, 3]}}
 
 
@@ -35,7 +38,7 @@ def synthetic_episode(rng: np.random.Generator, length: int, gripper: bool = Tru
             "wrist_seg": rng.integers(0, 5, (length, SIZE, SIZE), dtype=np.uint8),
             "tactile": rng.normal(size=(length, TACTILE)).astype(np.float32),
             "tactile_baseline": rng.normal(size=TACTILE).astype(np.float32),
-            "actions": rng.uniform(-1, 1, (length, n)).astype(np.float32),
+            "actions": rng.uniform(SYNTHETIC_LOW[:n], SYNTHETIC_HIGH[:n], (length, n)).astype(np.float32),
             "timestamps": np.arange(length) / 30.0, "success": True,
             "privileged": {"tool_pos": rng.normal(size=(length, 3))}}
 

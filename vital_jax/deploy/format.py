@@ -37,6 +37,14 @@ REQUIRED_NESTED = ("observation.tactile.baseline_readings", "action.names", "act
                    "normalisation.tactile.std", "ensemble.enabled", "ensemble.m", "parameters.base")
 
 
+# What an export may ask of the bridge: the datasets are 6 Hz (recorded at 30), and the robot loop's step (a
+# camera frame, one `act`) does not keep a shorter period; a relative step beyond these is no teleoperated
+# motion (the xArm's 1 m/s at 30 Hz is 3.3 cm a step).
+MAX_CONTROL_HZ = 30.0
+MAX_STEP_M = 0.05
+MAX_STEP_RAD = 0.5
+
+
 class ExportError(ValueError):
     """A policy directory that is missing, incomplete or inconsistent; the message names the file and field."""
 
@@ -99,4 +107,19 @@ def read_policy_json(directory: Path) -> dict:
     low, high = np.asarray(action["low"], np.float64), np.asarray(action["high"], np.float64)
     if low.shape != (len(action["names"]),) or high.shape != low.shape or not np.all(low <= high):
         raise ExportError(f"{path}: action.low / action.high must be one limit per action name with low <= high")
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ExportError(f"{path}: action.low / action.high must be finite")
+    relative = np.maximum(np.abs(low), np.abs(high))[:4]
+    if np.any(relative[:3] > MAX_STEP_M) or (len(relative) > 3 and relative[3] > MAX_STEP_RAD):
+        raise ExportError(f"{path}: action limits {relative.tolist()} exceed a physical step ({MAX_STEP_M} m, "
+                          f"{MAX_STEP_RAD} rad per control step)")
+    rate = spec["control_hz"]
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0 < rate <= MAX_CONTROL_HZ:
+        raise ExportError(f"{path}: control_hz must be in (0, {MAX_CONTROL_HZ}], got {rate!r}")
+    readings = spec["observation"]["tactile"]["baseline_readings"]
+    if isinstance(readings, bool) or not isinstance(readings, int) or readings < 1:
+        raise ExportError(f"{path}: observation.tactile.baseline_readings must be a positive integer, got {readings!r}")
+    for role, name in spec["parameters"].items():
+        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+            raise ExportError(f"{path}: parameters.{role} must name a file inside the export directory, got {name!r}")
     return spec
