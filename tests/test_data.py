@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +20,7 @@ from vital_jax.data import (DatasetError, DatasetWriter, compose_actions, iter_e
 from vital_jax.data.sim import episode_from_rollout, sim_metadata
 from vital_jax.envs import Batched, make_env
 
+ROOT = Path(__file__).resolve().parents[1]
 SIZE, TACTILE = 8, 15
 # Per-step limits of a teleoperated arm at 6-30 Hz: 1 cm, 0.1 rad; the gripper's absolute 0..1.
 SYNTHETIC_LOW, SYNTHETIC_HIGH = [-0.01, -0.01, -0.01, -0.1, 0.0], [0.01, 0.01, 0.01, 0.1, 1.0]
@@ -74,6 +78,39 @@ def test_bad_stats_are_refused_naming_the_field(dataset, tmp_path, edit, match):
     (copy / "stats.json").write_text(edited if isinstance(edited, str) else json.dumps(edited))
     with pytest.raises(DatasetError, match=match):
         load_dataset(copy)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda e: e.__setitem__(0, {**e[0], "file": "../x.npz"}), r"episodes\[0\]: file must be an \.npz file name"),
+    (lambda e: e.__setitem__(1, {**e[1], "file": "/abs/episode.npz"}), r"episodes\[1\]: file must be"),
+    (lambda e: e[0].pop("length"), r"episodes\[0\]: missing key\(s\) \['length'\]"),
+    (lambda e: e.__setitem__(2, "episode_00002.npz"), r"episodes\[2\] must be an object"),
+    (lambda e: e[0].update(length=-3), r"episodes\[0\]: length must be a positive integer"),
+])
+def test_bad_episode_entries_are_refused_naming_the_entry(dataset, tmp_path, edit, match):
+    path, _ = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(path, copy)
+    metadata = json.loads((copy / "metadata.json").read_text())
+    edit(metadata["episodes"])
+    (copy / "metadata.json").write_text(json.dumps(metadata))
+    with pytest.raises(DatasetError, match=match):
+        load_dataset(copy)
+
+
+def test_inspect_reports_an_invalid_dataset(dataset, tmp_path):
+    """An entry without its length: inspect_data.py exits 1 and still writes its JSON report, naming it."""
+    path, _ = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(path, copy)
+    metadata = json.loads((copy / "metadata.json").read_text())
+    metadata["episodes"][0].pop("length")
+    (copy / "metadata.json").write_text(json.dumps(metadata))
+    report = tmp_path / "report.json"
+    result = subprocess.run([sys.executable, str(ROOT / "experiments" / "inspect_data.py"), str(copy), "--json",
+                             str(report)], capture_output=True, text=True)
+    written = json.loads(report.read_text())
+    assert result.returncode == 1 and written["valid"] is False and "episodes[0]" in written["error"]
 
 
 def test_round_trip_and_stats(dataset):

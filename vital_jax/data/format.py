@@ -78,6 +78,28 @@ def validate_metadata(metadata: dict, where: str) -> None:
         raise DatasetError(f"{where}: mask.relevant (the kept seg classes) is missing or empty")
     if not (isinstance(metadata["control_hz"], (int, float)) and metadata["control_hz"] > 0):
         raise DatasetError(f"{where}: control_hz must be a positive number, got {metadata['control_hz']!r}")
+    low, high = (np.asarray(metadata[k], np.float64) for k in ("action_low", "action_high"))
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low <= high)):
+        raise DatasetError(f"{where}: action_low / action_high must be finite with low <= high")
+    if not isinstance(metadata["episodes"], list):
+        raise DatasetError(f"{where}: episodes must be a list of {{file, length, success}} entries")
+    for index, entry in enumerate(metadata["episodes"]):
+        _validate_entry(entry, f"{where}: episodes[{index}]")
+
+
+def _validate_entry(entry, where: str) -> None:
+    """An episode entry names a plain .npz file inside the dataset directory and a positive length."""
+    if not isinstance(entry, dict):
+        raise DatasetError(f"{where} must be an object {{file, length, success}}, got {type(entry).__name__}")
+    missing = [k for k in ("file", "length") if k not in entry]
+    if missing:
+        raise DatasetError(f"{where}: missing key(s) {missing}")
+    name = entry["file"]
+    if not isinstance(name, str) or Path(name).name != name or not name.endswith(".npz") or name.startswith("."):
+        raise DatasetError(f"{where}: file must be an .npz file name inside the dataset directory, got {name!r}")
+    length = entry["length"]
+    if isinstance(length, bool) or not isinstance(length, int) or length < 1:
+        raise DatasetError(f"{where}: length must be a positive integer, got {length!r}")
 
 
 def validate_episode(arrays: dict[str, np.ndarray], metadata: dict, where: str) -> None:
