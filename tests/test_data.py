@@ -276,3 +276,13 @@ def test_subsampled_demo_replays_within_1mm(expert_runs, tmp_path):
         assert last >= 5, f"world {world}: only {last} steps in free space"
         error = np.linalg.norm(tool[last - 1, world] - episode["privileged_tool_pos"][last])
         assert error < 1e-3, f"world {world}: replay is {error * 1e3:.2f} mm from the demonstration at step {last}"
+
+
+def test_metadata_action_limits_must_be_finite_and_ordered():
+    from vital_jax.data.format import validate_metadata
+
+    good = {**synthetic_metadata(), "format_version": 2, "episodes": []}
+    validate_metadata(good, "m")
+    for low, high in (([0.02] * 5, [0.01] * 5), ([-np.inf] * 5, [0.01] * 5)):
+        with pytest.raises(DatasetError, match="action_low / action_high must be finite with low <= high"):
+            validate_metadata({**good, "action_low": low, "action_high": high}, "m")
