@@ -30,6 +30,7 @@ from vital_jax.agents import bc, residual
 from vital_jax.data import DatasetWriter, load_dataset
 from vital_jax.deploy import (BadObservation, ExportError, NotCalibrated, Policy, SafetyConfig, SafetyStop,
                               StaleSensor, UnsafeInput, tactile_magnitude)
+from vital_jax.deploy.aot import export_act
 from vital_jax.deploy.export import ResidualPart, export_policy, export_run
 from vital_jax.deploy.fakes import AnySkinDevice, FakeArm, FakeCamera, FakeClock
 from vital_jax.deploy.format import FORMAT_VERSION, flatten_params
@@ -228,12 +229,11 @@ def test_load_refuses_an_artefact_that_is_not_this_policys(run, tmp_path):
     (out / "act.jaxexport").write_bytes(b"not flatbuffers")
     with pytest.raises(ExportError, match="not a readable jax.export artefact"):
         Policy.load(out)
-    config, params, normaliser, _ = bc.load(run.dir)
-    wider = dataclasses.replace(config, model=dataclasses.replace(config.model, hidden=24))
-    other = bc.init(jax.random.PRNGKey(0), wider, normaliser)
-    spec = json.loads((run.export / "policy.json").read_text())
-    export_policy(tmp_path / "other", wider, other.params, normaliser, spec["action"], "pick")
-    shutil.copy(tmp_path / "other" / "act.jaxexport", out / "act.jaxexport")
+    observation = {"wrist_rgb": np.zeros((SIZE, SIZE, 3), np.uint8), "tactile": np.zeros(15, np.float32),
+                   "touch": np.zeros(4, np.float32)}
+    other, _ = export_act(lambda params, obs, state: (obs["tactile"][:5], state), {"w": np.zeros(3, np.float32)},
+                          observation, {"buffer": np.zeros(2, np.float32)})  # another network's inputs
+    (out / "act.jaxexport").write_bytes(other)
     with pytest.raises(ExportError, match="traced for"):
         Policy.load(out)
 
