@@ -31,7 +31,7 @@ import optax
 
 from vital_jax.agents import bc
 from vital_jax.data import load_dataset, sample_batch, write_json
-from vital_jax.models import BCPolicy, param_count, train_step_flops_per_sample
+from vital_jax.models import BCPolicy, compiled_cost, param_count, train_step_flops_per_sample
 
 
 def bench(preset: str, method: str, data_dir: Path, steps: int) -> dict:
@@ -54,15 +54,9 @@ def bench(preset: str, method: str, data_dir: Path, steps: int) -> dict:
             "compile_s": compile_s, "steps": steps}
 
 
-def _cost(compiled) -> tuple[float, float]:
-    analysis = compiled.cost_analysis()
-    programs = analysis if isinstance(analysis, (list, tuple)) else [analysis]
-    return (sum(p.get("flops", 0.0) for p in programs), sum(p.get("bytes accessed", 0.0) for p in programs))
-
-
 def _time_part(name: str, function, args: tuple, repeats: int, peak: float) -> dict:
     compiled = jax.jit(function).lower(*args).compile()
-    flops, bytes_accessed = _cost(compiled)
+    flops, bytes_accessed = compiled_cost(compiled)
     jax.block_until_ready(compiled(*args))
     start = time.perf_counter()
     for _ in range(repeats):

@@ -31,9 +31,10 @@ import numpy as np
 from vital_jax.agents import bc
 from vital_jax.data import Normaliser
 from vital_jax.deploy import Policy
+from vital_jax.deploy.aot import observation_example
 from vital_jax.deploy.export import export_policy
+from vital_jax.models import compiled_cost
 from vital_jax.policy.visuotactile import bc_actor
-from vital_jax.spaces import TOUCH_MEMORY_DIM
 
 ACTION_DIM = 4
 CAMERA_FRAME = (480, 640)
@@ -76,14 +77,11 @@ def _seconds(function) -> float:
 def act_gflop(policy: Policy) -> float:
     """XLA's FLOP count of the compiled step `act` runs (bc_actor: forward pass + temporal ensemble), GFLOP."""
     act, init_policy = bc_actor(policy.config, policy.spec["ensemble"]["enabled"], policy.spec["ensemble"]["m"])
-    size, config = policy.image_size, policy.config
+    config = policy.config
     normaliser = Normaliser.from_stats(policy.spec["normalisation"])
     params = jax.eval_shape(lambda: bc.init(jax.random.PRNGKey(0), config, normaliser)).params
-    observation = {"wrist_rgb": jax.ShapeDtypeStruct((size, size, 3), np.uint8),
-                   "tactile": jax.ShapeDtypeStruct((policy.tactile_dim,), np.float32),
-                   "touch": jax.ShapeDtypeStruct((TOUCH_MEMORY_DIM,), np.float32)}
-    compiled = jax.jit(act).lower((params, normaliser), observation, init_policy(None)).compile()
-    return compiled.cost_analysis()["flops"] / 1e9
+    compiled = jax.jit(act).lower((params, normaliser), observation_example(config.model), init_policy(None)).compile()
+    return compiled_cost(compiled)[0] / 1e9
 
 
 def time_calls(policy: Policy, shape: tuple[int, int], calls: int, rng: np.random.Generator) -> np.ndarray:

@@ -100,7 +100,7 @@ class RLConfig:
                                      "critic_lr", "feature_copies", "log_every", "checkpoint_every", "eval_episodes",
                                      "noise_steps"),
                      non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "warmup_steps",
-                                   "actor_warmup_steps", "eval_every", "tau"),
+                                   "actor_warmup_steps", "eval_every"),
                      fractions=("discount", "tau", "offset_fraction", "demo_fraction"))
 
 

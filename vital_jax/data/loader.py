@@ -112,7 +112,8 @@ def sample_batch(key: jax.Array, arrays: DatasetArrays, batch_size: int) -> dict
     """Samples `batch_size` steps uniformly (jit-able; batch_size static).
 
     Returns wrist_rgb uint8 (B, history, H, W, 3), relevance bool (B, history, H, W), tactile float32
-    (B, history, D) (µT, not normalised), touch float32 (B, history, 4) (the touch memory), actions float32 (B, chunk, A) (raw units), chunk_valid (B, chunk).
+    (B, history, D) (µT, not normalised), touch float32 (B, history, 4) (the touch memory), actions float32
+    (B, chunk, A) (raw units), chunk_valid (B, chunk).
     """
     rows = jax.random.randint(key, (batch_size,), 0, arrays.episode.shape[0])
     past = arrays.history_index[rows]

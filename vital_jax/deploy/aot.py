@@ -47,15 +47,11 @@ def export_act(act: Callable, params, observation: dict, state) -> tuple[bytes, 
         action, new_state = act(*jax.tree.unflatten(treedef, flat))
         return (action, *jax.tree.leaves(new_state))
 
-    for platforms in (PLATFORMS, PLATFORMS[:1]):
-        try:
-            exported = jax.export.export(jax.jit(flat_act), platforms=platforms)(*leaves)
-        except Exception:  # noqa: BLE001 — a jaxlib that cannot lower for CUDA still exports for the CPU
-            if len(platforms) == 1:
-                raise
-            continue
-        return bytes(exported.serialize()), list(platforms)
-    raise AssertionError("unreachable")
+    try:
+        exported = jax.export.export(jax.jit(flat_act), platforms=PLATFORMS)(*leaves)
+    except Exception:  # noqa: BLE001 — a jaxlib that cannot lower for CUDA still exports for the CPU
+        exported = jax.export.export(jax.jit(flat_act), platforms=PLATFORMS[:1])(*leaves)
+    return bytes(exported.serialize()), list(exported.platforms)
 
 
 def load_act(path: Path, params, observation: dict, state) -> Callable:

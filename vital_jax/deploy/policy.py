@@ -131,9 +131,7 @@ class Policy:
         """Compiles the forward pass on a blank observation and returns the seconds it took, leaving the episode's
         state as it is: the robot loop calls it before an episode, so no control step pays for compilation."""
         start = time.perf_counter()
-        blank = {"wrist_rgb": np.zeros((self.image_size, self.image_size, 3), np.uint8),
-                 "tactile": np.zeros(self.tactile_dim, np.float32),
-                 "touch": np.zeros(spaces.TOUCH_MEMORY_DIM, np.float32)}
+        blank = {k: np.zeros(v.shape, v.dtype) for k, v in observation_example(self.config.model).items()}
         jax.block_until_ready(self._act(self._params, blank, self._ensemble))
         return time.perf_counter() - start
 

@@ -45,7 +45,13 @@ def train_step_flops_per_sample(config: BCModelConfig, batch: int = 8) -> float:
     params = jax.eval_shape(lambda key, x: model.init(key, **x), rng, inputs)
     targets = jax.ShapeDtypeStruct((batch, config.history, config.chunk, config.action_dim), jnp.float32)
     compiled = jax.jit(jax.grad(bc_loss_fn(model))).lower(params, inputs, targets, rng).compile()
+    return compiled_cost(compiled)[0] / batch
+
+
+def compiled_cost(compiled) -> tuple[float, float]:
+    """XLA's (FLOPs, bytes accessed) of a compiled function (`jax.jit(f).lower(...).compile()`)."""
     analysis = compiled.cost_analysis()
     # jax returns one dict in recent versions and a list of per-program dicts in older ones.
     programs = analysis if isinstance(analysis, (list, tuple)) else [analysis]
-    return sum(program.get("flops", 0.0) for program in programs) / batch
+    return (sum(program.get("flops", 0.0) for program in programs),
+            sum(program.get("bytes accessed", 0.0) for program in programs))
