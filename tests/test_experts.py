@@ -90,6 +90,7 @@ def test_expert_sees_the_target_only_through_its_estimate(expert_runs):
     shift = np.array([0.002, -0.0015, 0.001, 0.02])  # m and rad
     for phase in range(4):
         obs = {"tactile": jnp.asarray(rng.normal(0, 30, 15), jnp.float32),
+               "touch": jnp.asarray([1.0, 0.0012, -0.0007, -0.001], jnp.float32),
                "privileged": {"tool_pos": jnp.asarray([0.001, -0.002, 0.04 + 0.005 * phase], jnp.float32),
                               "goal_pos": jnp.asarray([0.0005, 0.0003, 0.013], jnp.float32),
                               "goal_yaw": jnp.float32(0.01), "ee_pose": jnp.asarray([0.0, 0.0, 0.14, 0.02])}}
@@ -105,3 +106,43 @@ def test_expert_sees_the_target_only_through_its_estimate(expert_runs):
         assert int(after.phase) == int(after_moved.phase)
         if phase == 0:  # and the estimate matters: aiming by eye, the uncompensated state acts differently
             assert not np.allclose(np.asarray(act(moved, state)[0]), np.asarray(action), atol=1e-6)
+
+
+def test_the_search_spiral_matches_the_archimedean_closed_form():
+    """Steps of `spiral_step` from a point of the spiral r = pitch theta / (2 pi) stay on it (to a micrometre
+    after 400 steps, 7 turns) and each advances it by ds (to 2 %) of its exact arc length s(theta) =
+    pitch / (4 pi) (theta sqrt(1 + theta^2) + asinh theta): the hand moves at the search's speed.
+    `spiral_at` (the large-theta form, used by the card) is on the same spiral, at about its arc length."""
+    import jax
+    import jax.numpy as jnp
+    from scipy.optimize import brentq
+
+    from vital_jax.envs import experts
+
+    pitch, ds, n = 0.0008, 0.0005, 400  # usb's pitch, 15 mm/s at 30 Hz
+
+    def arc(theta):
+        return pitch / (4 * np.pi) * (theta * np.sqrt(1 + theta**2) + np.arcsinh(theta))
+
+    def point(s):
+        theta = brentq(lambda t: arc(t) - s, 0.0, 1e4)
+        return pitch * theta / (2 * np.pi) * np.array([np.cos(theta), np.sin(theta)])
+
+    def walk(offset, _):
+        offset = offset + experts.spiral_step(offset, pitch, ds)
+        return offset, offset
+
+    theta0 = 4 * np.pi  # two turns out, 0.8 mm from the centre
+    _, path = jax.jit(lambda o: jax.lax.scan(walk, o, None, length=n))(jnp.asarray(point(arc(theta0)), jnp.float32))
+    path = np.asarray(path, np.float64)
+    angles = np.unwrap(np.arctan2(path[:, 1], path[:, 0]))
+    theta = theta0 + np.concatenate([[0.0], angles - angles[0] + np.angle(path[0, 0] + 1j * path[0, 1])])
+    np.testing.assert_allclose(np.linalg.norm(path, axis=1), pitch * theta[1:] / (2 * np.pi), atol=1e-6)
+    np.testing.assert_allclose(np.diff(arc(theta)), ds, rtol=0.02)  # + the radial drift, 1.6 % at 0.8 mm
+    assert theta[-1] - theta0 > 7 * 2 * np.pi
+    for s in (0.02, 0.1):  # on the spiral, at an arc length within 2 % of s
+        at = np.asarray(experts.spiral_at(jnp.float32(s), pitch), np.float64)
+        theta_at = 2 * np.pi * np.linalg.norm(at) / pitch
+        np.testing.assert_allclose(at, pitch * theta_at / (2 * np.pi) * np.array([np.cos(theta_at), np.sin(theta_at)]),
+                                   atol=1e-6)
+        np.testing.assert_allclose(arc(theta_at), s, rtol=0.02)

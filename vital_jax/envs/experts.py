@@ -38,10 +38,25 @@ class ExpertConfig:
     hesitation_prob: probability per step of starting a hesitation of 3 to `hesitation_steps` steps.
     estimate_std: per-axis std (m) of the visual estimate of the hole's (slot's) position, one draw an
       episode; estimate_yaw_std: the same for its yaw (rad).
-    press_uT: the strongest tactile channel the operator holds while pressing on a rim or wall (µT; about
-      3 N on the skin's calibration, tests/test_tactile.py); seat_uT: while pushing a tool home.
+    press_uT: the strongest tactile channel the operator holds while searching on a rim (µT; 25 µT is about
+      1 N at the tool's tip on the skin's calibration, 70 µT 3 N, tests/test_tactile.py). Light because
+      the rim's friction twists the tool in the grasp, about the pad normal (assets/hand.xml): at 3 N the
+      tool stuck and trailed the hand by 2-4 mm and the spiral search found a hole 1.5 mm away in 12 s or
+      not at all; at 1 N it trails by about 0.5 mm in y and up to 1.6 mm in x.
+    seat_uT: held while pushing a tool home, 150 µT (about 6 N): below the reading at which the skin's
+      shear joint reaches its stop (about 150-240 µT), so that the push is regulated by feel and not by the
+      controller's 36 N cap, which a tool slightly off the axis could be wedged into the hole's wall with.
+    wall_uT: the card's press on its guiding wall (and on a wall top while searching), µT.
     spiral_pitch: distance between the turns of the search spiral, in units of the task's clearance: 2, so
-      that the spiral passes within the clearance of every point it covers; spiral_speed: its speed, m/s.
+      that the spiral passes within the clearance of every point it covers; spiral_speed: the hand's speed on
+      it, m/s (15 mm/s: 2.5 mm a 6 Hz policy step; a 3.5 mm landing error is covered in about 3 s on usb).
+
+    Why the estimate is 1.75 mm: it is what the policy's eye can know. At 64 px the USB hole covers 2-6
+    pixels at 15-30 mm and the plug's and key's 0-2 (docs/results/occlusion.json); what the camera does see
+    is the housing, in which the faceplate sits anywhere within +-3 mm (`Task.target_jitter`): a uniform
+    error of std 3 / sqrt(3) = 1.73 mm per axis. Demonstrations that land better than their learner can
+    (1.25 mm gave first touches 1.4 mm off, median, against the cloned policy's 4.6 mm,
+    docs/results/landing_usb.json) never show the search from where the learner lands.
     """
 
     jitter_std: float = 0.0002
@@ -49,12 +64,13 @@ class ExpertConfig:
     hesitation_prob: float = 0.015
     hesitation_steps: int = 8
     align_range: tuple[float, float] = (0.0003, 0.0015)
-    estimate_std: float = 0.00125
+    estimate_std: float = 0.00175
     estimate_yaw_std: float = 0.01
-    press_uT: float = 80.0
-    seat_uT: float = 250.0
+    press_uT: float = 25.0
+    wall_uT: float = 80.0
+    seat_uT: float = 150.0
     spiral_pitch: float = 2.0
-    spiral_speed: float = 0.02
+    spiral_speed: float = 0.015
 
 
 @struct.dataclass
@@ -66,7 +82,7 @@ class ExpertState:
     phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
     timer: jax.Array  # steps spent in the phase
     estimate_error: jax.Array  # (4,): the visual estimate's error (x, y, z in m, yaw in rad) this episode
-    anchor: jax.Array  # (3,): the hand's position where the search started (m, world frame)
+    anchor: jax.Array  # (3,): where the search started (m, world frame): the tool point (insertion), the hand (card)
 
 
 def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
@@ -115,11 +131,24 @@ def _press(step: float, reading: jax.Array, target: float) -> jax.Array:
     return jnp.clip(0.5 * step * (reading - target) / target, -0.5 * step, 0.25 * step)
 
 
-def spiral_point(elapsed: jax.Array, pitch: float, speed: float) -> jax.Array:
-    """(2,): the point (m, from the spiral's centre) an Archimedean spiral r = pitch * theta / (2 pi), run at
-    `speed` m/s from its centre, reaches after `elapsed` s (its arc length pitch theta^2 / (4 pi) = speed t)."""
-    theta = jnp.sqrt(4.0 * jnp.pi * speed * elapsed / pitch)
+def spiral_at(arc: jax.Array, pitch: float) -> jax.Array:
+    """(2,): the point (m, from the centre) `arc` m along an Archimedean spiral r = pitch theta / (2 pi) run
+    counter-clockwise from its centre (its arc length is pitch theta^2 / (4 pi))."""
+    theta = jnp.sqrt(4.0 * jnp.pi * arc / pitch)
     return pitch * theta / (2.0 * jnp.pi) * jnp.array([jnp.cos(theta), jnp.sin(theta)])
+
+
+def spiral_step(offset: jax.Array, pitch: float, ds: float) -> jax.Array:
+    """(2,): the move (m) from `offset` (m, from the centre) to the point `ds` m further along the spiral of
+    `spiral_at`: the angle advances by ds / r and the radius by pitch ds / (2 pi r). A move to a point on the
+    spiral, not along its tangent, so that repeated steps do not drift outward; and a function of where the
+    hand is, not of time, so that a policy remembering its moves since the touch
+    (`spaces.touch_memory_update`) can reproduce it. Within half a pitch of the centre it heads out along +x."""
+    r = jnp.linalg.norm(offset)
+    safe = jnp.maximum(r, 0.5 * pitch)
+    angle = jnp.arctan2(offset[1], offset[0]) + ds / safe
+    on_spiral = (safe + pitch * ds / (2.0 * jnp.pi * safe)) * jnp.array([jnp.cos(angle), jnp.sin(angle)]) - offset
+    return jnp.where(r > 0.5 * pitch, on_spiral, jnp.array([ds, 0.0]))
 
 
 def _steady(xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, limit: float) -> jax.Array:
@@ -134,11 +163,12 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
     Phases: 0, above the estimated hole, 6 mm over its entrance, turning the hand to its estimated yaw; once
     judged aligned, 1, descend slowly until the skin feels something; touching high (near the estimated
     entrance) means the rim: 2, press by touch (hold the strongest channel at `press_uT`: move down when it
-    reads less, up when more) and search on a spiral about where it landed, until the hand has sunk
-    past where it landed with the skin unloaded — the tool dropped into the hole — then 3, push it home by touch
+    reads less, up when more) and search on a spiral about where it landed, until the tool has sunk
+    below the rim it landed on — it dropped into the hole — then 3, push it home by touch
     (`seat_uT`) through the task's hold. Touching low (the tool went straight in) also goes to 3; pushing
-    home but stopped high, pressing as on a rim, goes back to 2. The spiral restarts from the landing once it
-    has covered 3 stds of the estimate's error.
+    home but stopped high, pressing as on a rim, goes back to 2. The spiral (`spiral_step`) is steered by
+    the touch memory, the hand's commanded moves since the first touch; past 3 stds of the estimate's
+    radial error it heads back to where it landed and starts again.
     """
     step = _max_step(env)
     feel = _feel(env)
@@ -146,10 +176,9 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
     pitch = config.spiral_pitch * env.task.clearance
     # The spiral starts again from the landing once it has covered 3 stds of the estimate's radial error.
     radius = 3.0 * config.estimate_std * 2**0.5
-    spiral_seconds = jnp.pi * radius**2 / (pitch * config.spiral_speed)
-    # The tool fell in: the hand has sunk past where it landed by more than the skin yields at the press (about
-    # 1.5 mm at press_uT) while the skin has unloaded (the rim no longer carries the tool).
-    sunk, unloaded = 0.002, 0.5 * config.press_uT
+    # The tool fell in: its point is 1 mm below the rim it landed on (stiff contacts let it sink under 0.1 mm
+    # into a rim); it is back on a rim when it is within half of that of the rim's height and pressing.
+    sunk = 0.001
 
     def act(obs, state: ExpertState):
         p = obs["privileged"]
@@ -168,30 +197,38 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
         descend = -jnp.where(near, 0.15, 1.0) * step
         approach_xyz = jnp.concatenate([jnp.clip(0.7 * xy_err, -step, step),
                                         jnp.where(phase == 0, hover, descend)[None]])
-        # The search: the hand on a spiral about where it landed (the hand's own path: a tool caught in the hole
-        # cannot drag it away), pressing by touch. Centred on the landing, the spiral's phase is where the hand
-        # has gone since it first felt the rim: what a policy's touch memory holds (spaces.touch_memory_update).
-        elapsed = jnp.mod(state.timer.astype(jnp.float32) * dt, spiral_seconds)
-        goal_xy = state.anchor[:2] + spiral_point(elapsed, pitch, config.spiral_speed)
-        search_xyz = jnp.concatenate([jnp.clip(goal_xy - ee[:2], -step, step), _press(step, reading, config.press_uT)[None]])
+        # The search: a spiral about where the skin first felt the rim, pressing by touch. Steered by the touch
+        # memory (the heading-frame moves commanded since that touch, spaces.touch_memory_update): what a policy
+        # has, and the hand's commanded path, which a tool dragging on the rim cannot bend. Past `radius`, back.
+        offset = obs["touch"][1:3]
+        lateral = jnp.where(jnp.linalg.norm(offset) < radius, spiral_step(offset, pitch, config.spiral_speed * dt),
+                            -offset)
+        # Slide only while the skin feels the rim: when it unloads the tool is dropping in (or lifted off), and
+        # dragging it sideways then would wedge it against the hole's wall.
+        search = jnp.concatenate([jnp.clip(lateral, -step, step) * touching,
+                                  _press(step, reading, config.press_uT)[None]])
         seat_xyz = jnp.zeros(3).at[2].set(_press(step, reading, config.seat_uT))
-        xyz = jnp.select([phase <= 1, phase == 2], [approach_xyz, search_xyz], seat_xyz)
+        xyz = jnp.where(phase <= 1, approach_xyz, seat_xyz)
         dyaw = jnp.clip(0.5 * (seen_yaw - ee[3]), -0.02, 0.02)
         action, new = _teleop(xyz, dyaw, ee[3], state, config, step)
         # The search and the push are steady: no gain or hesitation (a person pressing holds still).
-        action = jnp.where(phase >= 2, _steady(xyz, dyaw, ee[3], step), action)
+        action = jnp.select([phase == 2, phase == 3], [jnp.concatenate([search, dyaw[None]]),
+                                                        _steady(xyz, dyaw, ee[3], step)], action)
         rim = touching & (tip[2] > entrance_z - 0.5 * depth)
         # Pushing home but stopped high, pressing as on a rim: the drop was a false one; search again.
-        on_rim = (reading > config.press_uT) & (ee[2] > state.anchor[2] - 2 * sunk)
+        on_rim = (reading > config.press_uT) & (tip[2] > state.anchor[2] - 0.5 * sunk)
         advance_to = jnp.select(
             [(phase == 0) & aligned, (phase == 1) & rim, (phase == 1) & touching,
-             (phase == 2) & (ee[2] < state.anchor[2] - sunk) & (reading < unloaded), (phase == 3) & on_rim],
+             (phase == 2) & (tip[2] < state.anchor[2] - sunk), (phase == 3) & on_rim],
             [1, 2, 3, 3, 2], phase)
         changed = advance_to != phase
-        anchor = jnp.where((advance_to == 2) & changed, ee[:3], state.anchor)
+        anchor = jnp.where((advance_to == 2) & changed, tip, state.anchor)
         return action, new.replace(phase=advance_to, timer=jnp.where(changed, 0, state.timer + 1), anchor=anchor)
 
     return act
+
+
+CARD_SEARCH_SPEED = 0.01  # m/s: the card's search across its slot
 
 
 def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
@@ -202,14 +239,15 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     touching first, high (the card's edge on a wall top, as an estimate off by more than the 0.37 mm
     clearance puts it), 3: press by touch and search across the slot (the y of the search spiral) until the
     card drops in, then back to 1; 2, the swipe: x at a steady pace, y pressing the card towards the head's
-    wall until the skin reads `press_uT`.
+    wall until the skin reads `wall_uT`, which it also presses a wall top with while searching (a card
+    slides freely on its edge: no twist to fear, unlike a tool dragged on a rim).
     """
     step = _max_step(env)
     task = env.task
     feel = _feel(env)
     dt = 1.0 / env.config.control_hz
     pitch = config.spiral_pitch * 0.00037  # the card's clearance per side in the slot
-    sunk, unloaded = 0.002, 0.5 * config.press_uT  # as the insertion expert's drop
+    sunk, unloaded = 0.002, 0.5 * config.wall_uT  # dropped in: the hand 2 mm lower, the skin unloaded
     swipe_step = 0.6 * task.speed_window[0] / env.config.control_hz + 0.4 * task.speed_window[1] / env.config.control_hz
 
     def act(obs, state: ExpertState):
@@ -229,12 +267,12 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         z_cmd = jnp.clip(z_goal - stripe[2], -0.5 * step, step)
         # Across the slot: by eye before it, along the search's y on a wall top, pressing the head's wall after.
         elapsed = state.timer.astype(jnp.float32) * dt
-        search_y = state.anchor[1] + spiral_point(elapsed, pitch, 0.5 * config.spiral_speed)[1]
+        search_y = state.anchor[1] + spiral_at(CARD_SEARCH_SPEED * elapsed, pitch)[1]
         y_cmd = jnp.select([phase <= 1, phase == 3, phase == 4],
                            [jnp.clip(0.7 * y_err, -step, step), jnp.clip(search_y - ee[1], -step, step), 0.0],
-                           jnp.clip(0.05 * step * (config.press_uT - reading) / config.press_uT, -0.05 * step,
+                           jnp.clip(0.05 * step * (config.wall_uT - reading) / config.wall_uT, -0.05 * step,
                                     0.05 * step))
-        z_cmd = jnp.where(phase == 3, _press(step, reading, config.press_uT), z_cmd)
+        z_cmd = jnp.where(phase == 3, _press(step, reading, config.wall_uT), z_cmd)
         xyz = jnp.stack([x_cmd, y_cmd, z_cmd])
         dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
         action, new = _teleop(xyz, dyaw, ee[3], state, config, step)
