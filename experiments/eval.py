@@ -48,6 +48,8 @@ def main() -> None:
     parser.add_argument("--localiser", type=Path, default=None, help="a train_localiser.py run (--reach learned)")
     parser.add_argument("--molmo-path", type=Path, default=None, help="a local Molmo model (--reach molmo)")
     parser.add_argument("--molmo-url", default=None, help="a Molmo-compatible server (--reach molmo)")
+    parser.add_argument("--molmo-trust-remote-code", action="store_true",
+                        help="let a local Molmo checkpoint (--molmo-path) run its own Python code, as it needs")
     parser.add_argument("--sigma-px", type=float, default=0.0, help="oracle pixel noise")
     parser.add_argument("--outlier-prob", type=float, default=0.0, help="oracle outlier probability")
     args = parser.parse_args()
@@ -58,7 +60,8 @@ def main() -> None:
     if args.reach:
         options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
                    "learned": {"learned_dir": args.localiser},
-                   "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url}}[args.reach]
+                   "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url,
+                             "molmo_trust_remote_code": args.molmo_trust_remote_code}}[args.reach]
         result = evaluate_reach(policy.task, policy.act, policy.init, policy.params, setting=args.setting,
                                 localiser=args.reach, episodes=args.episodes,
                                 num_worlds=min(args.worlds, args.episodes), seed=args.seed,

@@ -1,9 +1,10 @@
 """Converts a demonstration pickle in the original ViTaL / Open-Teach layout into a dataset (format.py).
 
-  python experiments/import_vital.py --pickle demos/usb_insertion.pkl --trust-pickle --camera pixels52 \\
+  python experiments/import_vital.py --pickle demos/usb_insertion.pkl --camera pixels52 \\
       --out runs/usb/real_demos [--masks pickle|chroma|MASK_DIR] [--image-size 128] [--control-hz 6]
 
-Unpickling can execute arbitrary code: without --trust-pickle the file is not opened. The layout, the unit
+The pickle is read with a restricted unpickler that builds only builtins and numpy arrays (what a recording
+holds) and refuses anything else, naming it; --trust-pickle unpickles a file you trust whole. The layout, the unit
 conventions and what is dropped are documented in vital_jax/data/vital_pickle.py. Exits non-zero naming the
 episode and the key on malformed input.
 """
@@ -26,7 +27,8 @@ def main() -> None:
     parser.add_argument("--pickle", type=Path, required=True, help="the ViTaL / Open-Teach .pkl file")
     parser.add_argument("--out", type=Path, required=True, help="the new dataset directory")
     parser.add_argument("--trust-pickle", action="store_true",
-                        help="unpickle the file (it can execute arbitrary code: only for files you trust)")
+                        help="unpickle the file whole, any class in it (it can execute arbitrary code: only for "
+                             "files you trust); without it only builtins and numpy arrays are reconstructed")
     parser.add_argument("--task", default=defaults.task, help="task name (default: the pickle's file name)")
     parser.add_argument("--camera", default=defaults.camera,
                         help="pixels<k> key of the wrist camera (default: the only one; ViTaL's is pixels52)")

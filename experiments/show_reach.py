@@ -94,6 +94,8 @@ def main() -> None:
     parser.add_argument("--localiser", type=Path, default=None, help="a train_localiser.py run (--reach learned)")
     parser.add_argument("--molmo-path", type=Path, default=None)
     parser.add_argument("--molmo-url", default=None)
+    parser.add_argument("--molmo-trust-remote-code", action="store_true",
+                        help="let a local Molmo checkpoint (--molmo-path) run its own Python code, as it needs")
     parser.add_argument("--sigma-px", type=float, default=0.0, help="oracle pixel noise")
     parser.add_argument("--outlier-prob", type=float, default=0.0, help="oracle outlier probability")
     parser.add_argument("--setting", default="far")
@@ -106,7 +108,8 @@ def main() -> None:
     config = dataclasses.replace(env_preset("cpu"), control_hz=EXPERT_HZ, third_person_size=args.third_person_size)
     options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
                "learned": {"learned_dir": args.localiser},
-               "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url}}[args.reach]
+               "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url,
+                             "molmo_trust_remote_code": args.molmo_trust_remote_code}}[args.reach]
     expert = experts.make_expert(make_env(args.task, config))
     result = evaluate_reach(args.task, expert, experts.init, setting=args.setting, localiser=args.reach,
                             episodes=args.worlds * args.groups, num_worlds=args.worlds, seed=args.seed, config=config,

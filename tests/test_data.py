@@ -33,7 +33,8 @@ def synthetic_metadata(gripper: bool = True) -> dict:
             "action_names": ["dx", "dy", "dz", "dyaw", "gripper"][:n], "action_units": ["m"] * n,
             "action_relative": [True] * 4 + [False] * (n - 4), "action_low": SYNTHETIC_LOW[:n],
             "action_high": SYNTHETIC_HIGH[:n],
-            "tactile_dim": TACTILE, "tactile_units": "uT", "mask": {"kind": "seg", "relevant": [1, 2, 3]}}
+            "tactile_dim": TACTILE, "tactile_units": "uT", "mask": {"kind": "seg", "relevant": [1, 2, 3],
+                                                             "classes": ["background", "target", "tool", "hand", "table"]}}
 
 
 def synthetic_episode(rng: np.random.Generator, length: int, gripper: bool = True) -> dict:
@@ -144,7 +145,13 @@ def _rewrite(path, name, **changes):
     ({"actions": np.zeros((3, 5), np.float64)}, r"episode_00001\.npz: field 'actions' has dtype float64"),
     ({"wrist_rgb": np.zeros((3, SIZE, SIZE + 1, 3), np.uint8)}, r"episode_00001\.npz: field 'wrist_rgb' has shape"),
     ({"tactile": np.full((3, TACTILE), np.nan, np.float32)}, r"episode_00001\.npz: field 'tactile' holds NaN"),
-    ({"actions": np.zeros((4, 5), np.float32)}, r"episode_00001\.npz: field 'wrist_rgb' has shape \(3,"),
+    ({"actions": np.zeros((4, 5), np.float32)},
+     r"episode_00001\.npz: field 'actions' has shape \(4, 5\) in its header, expected \(3, 5\) \(T = 3"),
+    ({"actions": np.full((3, 5), 0.5, np.float32)}, r"field 'actions' step 0 dx = 0\.5 is outside the declared"),
+    ({"wrist_seg": np.full((3, SIZE, SIZE), 7, np.uint8)}, r"field 'wrist_seg' holds class 7; the mask declares 5"),
+    ({"tactile": np.full((3, TACTILE), 2e5, np.float32)}, r"field 'tactile' reads 2e\+05 µT, beyond any skin"),
+    ({"privileged_x": np.zeros((3, 2000), np.float32)}, r"extra field 'privileged_x' is float32 \(3, 2000\)"),
+    ({"privileged_x": np.zeros((2,), np.float32)}, r"extra field 'privileged_x' is float32 \(2,\); extra fields"),
 ])
 def test_bad_episode_is_named(dataset, tmp_path, change, message):
     import shutil
@@ -153,6 +160,33 @@ def test_bad_episode_is_named(dataset, tmp_path, change, message):
     shutil.copytree(dataset[0], path)
     _rewrite(path, "episode_00001.npz", **change)
     with pytest.raises(DatasetError, match=message):
+        load_dataset(path)
+
+
+def test_a_member_that_inflates_past_its_header_is_refused_unread(dataset, tmp_path):
+    """A decompression bomb: 'actions.npy' declares (3, 5) float32 in its header and holds 8 MB of zeros
+    behind it (8 kB compressed). Refused from the zip directory and the header, before decompression."""
+    import io
+    import shutil
+    import zipfile
+
+    path = tmp_path / "copy"
+    shutil.copytree(dataset[0], path)
+    name = path / "episode_00001.npz"
+    with np.load(name) as data:
+        arrays = {k: data[k] for k in data.files}
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(arrays["actions"]))
+    with zipfile.ZipFile(name, "w", zipfile.ZIP_DEFLATED) as archive:
+        for key, value in arrays.items():
+            if key == "actions":
+                archive.writestr("actions.npy", header.getvalue() + bytes(8 << 20))
+            else:
+                buffer = io.BytesIO()
+                np.save(buffer, value)
+                archive.writestr(f"{key}.npy", buffer.getvalue())
+    with pytest.raises(DatasetError, match=r"episode_00001\.npz: member 'actions\.npy' inflates to 8388736 bytes, "
+                                           r"its header declares 60"):
         load_dataset(path)
 
 

@@ -100,7 +100,7 @@ def nearest_crop(masks: np.ndarray) -> np.ndarray:
 
 def test_import_round_trip(recording, tmp_path):
     path, _, truths = recording
-    metadata = import_vital_pickle(path, tmp_path / "data", options(), trust_pickle=True)
+    metadata = import_vital_pickle(path, tmp_path / "data", options())  # the restricted unpickler
     data = load_dataset(tmp_path / "data", chunk=1)
     episodes = list(iter_episodes(tmp_path / "data"))
     assert metadata["task"] == "usb" and metadata["mask"]["kind"] == "binary"
@@ -164,8 +164,37 @@ def test_cli_refuses_to_unpickle_without_trust(tmp_path):
     hostile.write_bytes(pickle.dumps(_CreatesFile(marker)))
     result = run_cli("--pickle", str(hostile), "--out", str(tmp_path / "data"))
     assert result.returncode != 0
+    assert "refusing to construct io.open" in result.stderr  # the class, named
     assert "arbitrary code" in result.stderr and "--trust-pickle" in result.stderr
     assert not marker.exists() and not (tmp_path / "data").exists()
+
+
+@pytest.mark.parametrize("protocol", [2, 4, 5])
+def test_the_restricted_unpickler_rebuilds_what_a_recording_holds(protocol):
+    """Builtins, numpy arrays of the recordings' dtypes (and an object array of them), numpy scalars and an
+    OrderedDict come back equal, at the protocols numpy and Python write; a class outside them is refused."""
+    import collections
+    import io
+
+    from vital_jax.data.vital_pickle import SafeUnpickler
+
+    rng = np.random.default_rng(0)
+    ragged = np.empty(2, dtype=object)
+    ragged[:] = [np.arange(3), np.zeros((2, 2), np.float32)]
+    data = {"observations": [{"pixels52": rng.integers(0, 255, (2, 4, 4, 3), dtype=np.uint8),
+                              "cartesian_states": rng.normal(size=(2, 6)).astype(np.float32),
+                              "fortran": np.asfortranarray(rng.normal(size=(3, 2))), "ragged": ragged}],
+            "max_gripper": np.float32(1.0), "task_emb": [1, 2.5, "x", (True, None), b"raw", {3, 4}],
+            "ordered": collections.OrderedDict(a=1)}
+    loaded = SafeUnpickler(io.BytesIO(pickle.dumps(data, protocol=protocol))).load()
+    for key in ("pixels52", "cartesian_states", "fortran"):
+        np.testing.assert_array_equal(loaded["observations"][0][key], data["observations"][0][key])
+        assert loaded["observations"][0][key].dtype == data["observations"][0][key].dtype
+    np.testing.assert_array_equal(loaded["observations"][0]["ragged"][1], ragged[1])
+    assert loaded["max_gripper"] == data["max_gripper"] and loaded["task_emb"] == data["task_emb"]
+    assert loaded["ordered"] == data["ordered"]
+    with pytest.raises(pickle.UnpicklingError, match=r"refusing to construct pathlib\.PosixPath"):
+        SafeUnpickler(io.BytesIO(pickle.dumps({"path": Path("/tmp")}, protocol=protocol))).load()
 
 
 def test_cli_imports_with_png_mask_folders(recording, tmp_path):
@@ -176,7 +205,7 @@ def test_cli_imports_with_png_mask_folders(recording, tmp_path):
         folder.mkdir(parents=True)
         for t, mask in enumerate(episode["bitwise_masks"]):
             cv2.imwrite(str(folder / f"{t:05d}.png"), mask * 255)
-    result = run_cli("--pickle", str(path), "--out", str(tmp_path / "data"), "--trust-pickle", "--masks",
+    result = run_cli("--pickle", str(path), "--out", str(tmp_path / "data"), "--masks",
                      str(root), "--image-size", str(SIZE), "--control-hz", "30")
     assert result.returncode == 0, result.stderr
     data = load_dataset(tmp_path / "data")

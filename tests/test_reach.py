@@ -343,9 +343,11 @@ def test_oracle_clips_to_the_image_and_misses_off_screen_targets():
 def test_molmo_needs_a_local_checkpoint_and_transformers(tmp_path, monkeypatch):
     with pytest.raises(FileNotFoundError, match="no model directory"):
         MolmoLocaliser(tmp_path / "Molmo-7B-D-0924")
+    with pytest.raises(PermissionError, match="trust_remote_code"):  # its code runs only when asked for
+        MolmoLocaliser(tmp_path)
     monkeypatch.setitem(sys.modules, "transformers", None)  # as if not installed, whether it is or not
     with pytest.raises(ImportError, match="transformers"):
-        MolmoLocaliser(tmp_path)
+        MolmoLocaliser(tmp_path, trust_remote_code=True)
 
 
 # ---- Molmo over HTTP -----------------------------------------------------------------------------------------

@@ -76,6 +76,8 @@ def validate_metadata(metadata: dict, where: str) -> None:
         raise DatasetError(f"{where}: mask.kind must be one of {sorted(MASK_FIELDS)}, got {metadata['mask']}")
     if metadata["mask"]["kind"] == "seg" and not metadata["mask"].get("relevant"):
         raise DatasetError(f"{where}: mask.relevant (the kept seg classes) is missing or empty")
+    if metadata["mask"]["kind"] == "seg" and not metadata["mask"].get("classes"):
+        raise DatasetError(f"{where}: mask.classes (the names of the seg classes) is missing or empty")
     if not (isinstance(metadata["control_hz"], (int, float)) and metadata["control_hz"] > 0):
         raise DatasetError(f"{where}: control_hz must be a positive number, got {metadata['control_hz']!r}")
     low, high = (np.asarray(metadata[k], np.float64) for k in ("action_low", "action_high"))
@@ -121,8 +123,77 @@ def validate_episode(arrays: dict[str, np.ndarray], metadata: dict, where: str) 
             raise DatasetError(f"{where}: field {name!r} holds NaN or Inf")
     if length is None or length < 1:
         raise DatasetError(f"{where}: field 'actions' has no steps")
-    if np.any(np.diff(arrays["timestamps"]) <= 0):
-        raise DatasetError(f"{where}: field 'timestamps' is not strictly increasing")
+    if np.any(np.diff(arrays["timestamps"]) <= 0) or arrays["timestamps"][0] < 0:
+        raise DatasetError(f"{where}: field 'timestamps' is not non-negative and strictly increasing")
+    _check_contents(arrays, metadata, where)
+
+
+# Beyond what any skin reads: twice the 50 mT full scale of the MLX90393 chips under an AnySkin, in µT.
+TACTILE_LIMIT_UT = 1.0e5
+# Actions may exceed the declared per-step limits by this share of the limit (rounding where rates were
+# composed, rate.py); further out they are not what the spec says the data is.
+ACTION_LIMIT_SLACK = 0.1
+
+
+def _check_contents(arrays: dict[str, np.ndarray], metadata: dict, where: str) -> None:
+    """The values inside their declared ranges: actions within action_low / action_high (plus the slack),
+    mask pixels among the declared classes (seg) or 0/1 (binary), tactile readings physically possible."""
+    low, high = (np.asarray(metadata[k], np.float64) for k in ("action_low", "action_high"))
+    slack = ACTION_LIMIT_SLACK * np.maximum(np.abs(low), np.abs(high))
+    actions = arrays["actions"].astype(np.float64)
+    outside = (actions < low - slack) | (actions > high + slack)
+    if np.any(outside):
+        step, dim = np.argwhere(outside)[0]
+        raise DatasetError(f"{where}: field 'actions' step {step} {metadata['action_names'][dim]} = "
+                           f"{actions[step, dim]:.6g} is outside the declared [{low[dim]:.6g}, {high[dim]:.6g}]")
+    kind = metadata["mask"]["kind"]
+    field = MASK_FIELDS[kind]
+    classes = len(metadata["mask"]["classes"]) if kind == "seg" else 2
+    if arrays[field].size and int(arrays[field].max()) >= classes:
+        raise DatasetError(f"{where}: field {field!r} holds class {int(arrays[field].max())}; the mask declares "
+                           f"{classes} (0 .. {classes - 1})")
+    for name in ("tactile", "tactile_baseline"):
+        if arrays[name].size and np.abs(arrays[name]).max() > TACTILE_LIMIT_UT:
+            raise DatasetError(f"{where}: field {name!r} reads {np.abs(arrays[name]).max():.3g} µT, beyond any "
+                               f"skin ({TACTILE_LIMIT_UT:.0e} µT)")
+
+
+HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+# An episode field that is not in the spec (privileged_<name>) may hold at most this many bytes a step.
+EXTRA_FIELD_BYTES_PER_STEP = 4096
+
+
+def check_npz_sizes(path: Path, metadata: dict, length: int) -> None:
+    """Reads only the .npy headers inside the episode file at `path` and raises DatasetError when a field's
+    declared shape or dtype differs from the spec with T = `length`, an extra field is not (T, ...) or holds
+    more than EXTRA_FIELD_BYTES_PER_STEP a step, or a member would decompress to more than its header says:
+    a file that would inflate past what the dataset declares is refused before it is decompressed."""
+    spec = _episode_spec(metadata)
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            with archive.open(info) as member:
+                version = np.lib.format.read_magic(member)
+                if version not in HEADER_READERS:
+                    raise DatasetError(f"{path}: member {info.filename!r} is .npy version {version}; readable: "
+                                       f"{sorted(HEADER_READERS)}")
+                shape, _, dtype = HEADER_READERS[version](member)
+            nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            if name in spec:
+                expected_shape, expected_dtype = spec[name]
+                expected = tuple(length if d is None else d for d in expected_shape)
+                if dtype != expected_dtype:
+                    raise DatasetError(f"{path}: field {name!r} has dtype {dtype} in its header, expected "
+                                       f"{expected_dtype}")
+                if tuple(shape) != expected:
+                    raise DatasetError(f"{path}: field {name!r} has shape {tuple(shape)} in its header, expected "
+                                       f"{expected} (T = {length} from metadata.json)")
+            elif not shape or shape[0] != length or nbytes > EXTRA_FIELD_BYTES_PER_STEP * length:
+                raise DatasetError(f"{path}: extra field {name!r} is {dtype} {tuple(shape)}; extra fields must be "
+                                   f"(T = {length}, ...) and at most {EXTRA_FIELD_BYTES_PER_STEP} bytes a step")
+            if info.file_size > nbytes + 4096:  # the .npy header is at most a few hundred bytes
+                raise DatasetError(f"{path}: member {info.filename!r} inflates to {info.file_size} bytes, its header "
+                                   f"declares {nbytes}")
 
 
 def read_metadata(directory: Path) -> dict:
@@ -142,8 +213,11 @@ def read_episode(directory: Path, entry: dict, metadata: dict) -> dict[str, np.n
     """Reads and validates the episode `entry` ({file, length, ...}) of a dataset."""
     path = Path(directory) / entry["file"]
     try:
+        check_npz_sizes(path, metadata, entry["length"])
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
+    except DatasetError:
+        raise
     except FileNotFoundError:
         raise DatasetError(f"{path}: listed in metadata.json but not found") from None
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:

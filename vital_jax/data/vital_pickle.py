@@ -53,7 +53,9 @@ What this module makes of it (the conventions of format.py and rate.py):
   * every demonstration counts as a success (the original pipeline drops failed demonstrations before
     writing the pickle); empty episodes are skipped and listed in metadata source.skipped_empty_episodes.
 
-Unpickling can run arbitrary code, so `read_vital_pickle` refuses to open a file unless told it is trusted.
+Unpickling can run arbitrary code. The recordings hold only builtins (dicts, lists, numbers, strings) and
+numpy arrays, so `read_vital_pickle` unpickles with `SafeUnpickler`, which reconstructs exactly those and
+refuses any other class, naming it; only `trust_pickle=True` (`--trust-pickle`) unpickles a file whole.
 """
 
 from __future__ import annotations
@@ -75,8 +77,28 @@ from vital_jax.images import square_resize
 from vital_jax.spaces import (ACTION_NAMES, BASELINE_READINGS, GRIPPER_RANGE, TACTILE_DIM, action_spec,
                               tactile_baseline, world_to_heading)
 
-UNSAFE_PICKLE = ("unpickling can execute arbitrary code; pass --trust-pickle (trust_pickle=True) only for files "
-                 "you trust, such as recordings you made yourself")
+UNSAFE_PICKLE = ("unpickling anything else can execute arbitrary code; pass --trust-pickle (trust_pickle=True) "
+                 "only for files you trust, such as recordings you made yourself")
+# What a recording's pickle may construct: builtin containers and numpy arrays, dtypes and scalars (numpy
+# pickles arrays through these module functions; "numpy._core" is numpy 2's name of "numpy.core").
+SAFE_GLOBALS = frozenset(
+    [(module, name) for module in ("builtins", "__builtin__")  # __builtin__: protocols 0-2 (Python 2's name)
+     for name in ("dict", "list", "tuple", "set", "frozenset", "bytearray", "complex", "slice", "range")]
+    + [("collections", "OrderedDict"), ("numpy", "ndarray"), ("numpy", "dtype")]
+    + [("_codecs", "encode")]  # protocol 2's bytes (an array's raw data): encode(text, "latin1")
+    + [(module, name) for module in ("numpy.core.multiarray", "numpy._core.multiarray")
+       for name in ("_reconstruct", "scalar")]
+    + [(module, "_frombuffer") for module in ("numpy.core.numeric", "numpy._core.numeric")])
+
+
+class SafeUnpickler(pickle.Unpickler):
+    """Reconstructs only `SAFE_GLOBALS`; any other class or function raises pickle.UnpicklingError naming it."""
+
+    def find_class(self, module: str, name: str):
+        if (module, name) not in SAFE_GLOBALS:
+            raise pickle.UnpicklingError(f"refusing to construct {module}.{name}: a recording holds only "
+                                         f"builtins and numpy arrays; {UNSAFE_PICKLE}")
+        return super().find_class(module, name)
 POSITION_SCALE = {"mm": 1e-3, "m": 1.0}  # pickle position units -> m
 RELATIVE = np.array(action_spec(len(ACTION_NAMES))["action_relative"])  # dx, dy, dz, dyaw, then the gripper
 
@@ -126,13 +148,12 @@ class ImportOptions:
 
 
 def read_vital_pickle(path: Path, trust_pickle: bool = False) -> dict:
-    """Unpickles `path` (only when `trust_pickle`) and checks it holds a list of episode dicts."""
+    """Unpickles `path` (with `SafeUnpickler` unless `trust_pickle`) and checks it holds a list of episode
+    dicts."""
     path = Path(path)
-    if not trust_pickle:
-        raise DatasetError(f"{path}: refusing to unpickle: {UNSAFE_PICKLE}")
     try:
         with open(path, "rb") as file:
-            data = pickle.load(file)
+            data = pickle.load(file) if trust_pickle else SafeUnpickler(file).load()
     except FileNotFoundError:
         raise DatasetError(f"{path}: not found") from None
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, ValueError) as error:

@@ -101,6 +101,14 @@ def _max_step(env: VisuotactileEnv) -> float:
     return float(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)[0])
 
 
+def _turn(env: VisuotactileEnv, yaw_error: jax.Array) -> jax.Array:
+    """dyaw (rad) that turns the hand half of `yaw_error` a step, within the yaw step env executes (so that
+    the recorded action is the executed one)."""
+    c = env.config
+    limit = float(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)[3])
+    return jnp.clip(0.5 * yaw_error, -limit, limit)
+
+
 def _to_heading(xyz: jax.Array, yaw: jax.Array) -> jax.Array:
     """(3,): a world-frame translation (x, y, z) in the heading frame of a hand at `yaw` (z is unchanged)."""
     return jnp.array([*spaces.world_to_heading(xyz[0], xyz[1], yaw), xyz[2]])
@@ -209,7 +217,7 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
                                   _press(step, reading, config.press_uT)[None]])
         seat_xyz = jnp.zeros(3).at[2].set(_press(step, reading, config.seat_uT))
         xyz = jnp.where(phase <= 1, approach_xyz, seat_xyz)
-        dyaw = jnp.clip(0.5 * (seen_yaw - ee[3]), -0.02, 0.02)
+        dyaw = _turn(env, seen_yaw - ee[3])
         action, new = _teleop(xyz, dyaw, ee[3], state, config, step)
         # The search and the push are steady: no gain or hesitation (a person pressing holds still).
         action = jnp.select([phase == 2, phase == 3], [jnp.concatenate([search, dyaw[None]]),
@@ -274,7 +282,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
                                     0.05 * step))
         z_cmd = jnp.where(phase == 3, _press(step, reading, config.wall_uT), z_cmd)
         xyz = jnp.stack([x_cmd, y_cmd, z_cmd])
-        dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
+        dyaw = _turn(env, -ee[3])
         action, new = _teleop(xyz, dyaw, ee[3], state, config, step)
         # The swipe and the search are steady: no hesitation or gain.
         action = jnp.where(phase >= 2, _steady(xyz, dyaw, ee[3], step), action)
@@ -312,7 +320,7 @@ def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
             [state.phase == 0, state.phase == 1, state.phase == 2],
             [(jnp.linalg.norm(xy_err) < 0.002) & (jnp.abs(hover_z - pads[2]) < 0.01),
              jnp.abs(block[2] - pads[2]) < 0.002, state.timer >= close_steps], False)
-        dyaw = jnp.clip(-0.5 * ee[3], -0.02, 0.02)
+        dyaw = _turn(env, -ee[3])
         action, state = _teleop(xyz, dyaw, ee[3], state, config, step)
         gripper = (state.phase >= 2).astype(jnp.float32)
         state = state.replace(phase=state.phase + advance, timer=jnp.where(advance, 0, state.timer + 1))

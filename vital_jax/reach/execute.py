@@ -285,13 +285,14 @@ def reach_then_execute(env: Batched, localiser_for: LocaliserFor, act, init_poli
 
 
 def localiser_factory(kind: str, task: str, *, sigma_px: float = 0.0, outlier_prob: float = 0.0, seed: int = 0,
-                      learned_dir=None, molmo_path=None,
-                      molmo_url: str | None = None) -> tuple[LocaliserFor, int | None]:
+                      learned_dir=None, molmo_path=None, molmo_url: str | None = None,
+                      molmo_trust_remote_code: bool = False) -> tuple[LocaliserFor, int | None]:
     """(localiser_for, the third-person image size it needs or None) for a kind of LOCALISERS.
 
     oracle: the true pixel with `sigma_px` Gaussian noise and `outlier_prob` outliers (one Generator seeded
     by `seed` across worlds and groups); learned: `LearnedLocaliser.load(learned_dir)` (its image size);
-    molmo: Molmo from a local checkpoint `molmo_path`, or a server at `molmo_url`."""
+    molmo: Molmo from a local checkpoint `molmo_path` (which runs its own code: only with
+    `molmo_trust_remote_code`), or a server at `molmo_url`."""
     if kind == "oracle":
         generator = np.random.default_rng(seed)
         return (lambda true_pixel: OracleLocaliser(true_pixel, sigma_px, outlier_prob, generator)), None
@@ -305,7 +306,8 @@ def localiser_factory(kind: str, task: str, *, sigma_px: float = 0.0, outlier_pr
     if kind == "molmo":
         if (molmo_path is None) == (molmo_url is None):
             raise ValueError("the molmo localiser needs exactly one of molmo_path (a local checkpoint) and molmo_url")
-        molmo = MolmoLocaliser(molmo_path) if molmo_path is not None else MolmoHTTPLocaliser(molmo_url)
+        molmo = (MolmoLocaliser(molmo_path, trust_remote_code=molmo_trust_remote_code) if molmo_path is not None
+                 else MolmoHTTPLocaliser(molmo_url))
         return (lambda true_pixel: molmo), None
     raise ValueError(f"unknown localiser {kind!r}; known: {', '.join(LOCALISERS)}")
 
@@ -328,7 +330,7 @@ def evaluate_reach(task: str, act, init_policy, params=None, *, setting: str = "
       act, init_policy, params: the local policy, one world (`vital_jax.envs.rollout.rollout`'s contract),
         at `config.control_hz`.
       localiser: one of LOCALISERS; `localiser_options` go to `localiser_factory` (sigma_px, outlier_prob,
-        learned_dir, molmo_path, molmo_url).
+        learned_dir, molmo_path, molmo_url, molmo_trust_remote_code).
       episodes, num_worlds: episodes in all, in groups of num_worlds worlds (the last group is cut).
       config: the env config the policy runs in (default: the "cpu" preset, 6 Hz); its third-person size is
         the learned localiser's, else its own, else LocaliserConfig's default.

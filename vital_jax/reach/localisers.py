@@ -201,19 +201,26 @@ class MolmoLocaliser:
 
     `transformers` (with torch) is an optional extra, imported here; nothing is downloaded: the checkpoint
     must already be in `model_path` (`local_files_only=True`). Molmo ships its model code with the
-    checkpoint, so loading runs that code (`trust_remote_code=True`): use a checkpoint you trust.
+    checkpoint, so loading runs that code (`trust_remote_code=True`): only with `trust_remote_code=True`
+    here too (`--molmo-trust-remote-code` on the command line), for a checkpoint you trust.
 
     Args:
       model_path: a directory holding the checkpoint (config, weights, processor and model code).
+      trust_remote_code: run the checkpoint's own Python code, which Molmo needs; False refuses to load.
       device_map: passed to `from_pretrained` ("auto" needs `accelerate`; or e.g. "cuda:0", "cpu").
       max_new_tokens: the longest answer generated, tokens.
     """
 
-    def __init__(self, model_path: str | Path, device_map: str = "auto", max_new_tokens: int = 200):
+    def __init__(self, model_path: str | Path, device_map: str = "auto", max_new_tokens: int = 200,
+                 trust_remote_code: bool = False):
         path = Path(model_path).expanduser()
         if not path.is_dir():
             raise FileNotFoundError(f"MolmoLocaliser: no model directory at {path} (nothing is downloaded at run "
                                     "time: put the checkpoint there first)")
+        if not trust_remote_code:
+            raise PermissionError(f"MolmoLocaliser: {path} loads with the checkpoint's own Python code, which runs "
+                                  "with your permissions; pass trust_remote_code=True (--molmo-trust-remote-code) "
+                                  "only for a checkpoint you trust")
         try:
             import transformers
         except ImportError as error:
