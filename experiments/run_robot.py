@@ -6,8 +6,10 @@
   python experiments/run_robot.py --policy exports/usb --replay runs/robot/usb_000/episode.jsonl
 
 Before the first move the arm stands still while the first 5 skin readings give the tactile baseline: start
-with the skin free of contact. Any unsafe observation (bad shape or values, a frozen sensor, contact above
---max-tactile µT), adapter timeout or device error stops the arm and ends the episode. OUT/episode.jsonl logs
+with the skin free of contact. Any unsafe observation (bad shape or values, a frozen or looping sensor,
+contact above --max-tactile µT), a move beyond --max-step-mm or out of the --workspace box about the start,
+adapter timeout, device error, Ctrl-C or SIGTERM stops the arm and ends the episode with a `stop` record;
+--boundary-mm also sets a TCP boundary on the arm controller itself (reduced mode). Bad limits are refused. OUT/episode.jsonl logs
 every step (observation summary, raw tactile, action, timing) and OUT/frames/ every wrist frame, so --replay
 can feed the episode to the policy again. --fake replaces the devices with vital_jax.deploy.fakes (the skin is
 a fake board speaking the AnySkin protocol on a pseudo-terminal, read by the real `anyskin` reader).
@@ -26,7 +28,7 @@ from common import setup_logging
 import numpy as np
 
 from vital_jax.deploy import Policy, SafetyConfig, fakes
-from vital_jax.deploy.hardware import AnySkin, OpenCVCamera, RealSense, XArm
+from vital_jax.deploy.hardware import MAX_SPEED_MM_S, AnySkin, OpenCVCamera, RealSense, XArm
 from vital_jax.deploy.loop import LoopConfig, replay_log, run_episode
 
 
@@ -51,7 +53,8 @@ def _devices(args, policy: Policy, stack: contextlib.ExitStack):
             raise SystemExit("--arm IP is required (or --fake for a dry run)")
         camera = OpenCVCamera(int(args.camera) if args.camera.isdigit() else args.camera)
         skin = AnySkin(args.skin, timeout_s=args.timeout)
-        arm = XArm(args.arm, speed_mm_s=args.arm_speed or arm_speed_mm_s(policy))
+        arm = XArm(args.arm, speed_mm_s=args.arm_speed or arm_speed_mm_s(policy),
+                   boundary_mm=None if args.boundary_mm is None else tuple(args.boundary_mm))
         depth = RealSense() if args.realsense else None
     for device in (camera, skin, arm, depth):
         if device is not None:
@@ -70,6 +73,13 @@ def main(argv: list[str] | None = None, clock=None) -> dict:
     parser.add_argument("--skin", default="/dev/ttyACM0", help="the AnySkin board's serial port")
     parser.add_argument("--arm", help="the xArm controller's IP address")
     parser.add_argument("--arm-speed", type=float, help="mm/s (default: one period for the largest step)")
+    parser.add_argument("--max-step-mm", type=float, help="refuse a move longer than this per axis, mm (default: the "
+                        "export's limits)")
+    parser.add_argument("--workspace", type=float, nargs=3, default=LoopConfig.workspace_m, metavar=("X", "Y", "Z"),
+                        help="half extents (m) of the box about the start pose the tool must stay in")
+    parser.add_argument("--boundary-mm", type=float, nargs=6,
+                        metavar=("XMAX", "XMIN", "YMAX", "YMIN", "ZMAX", "ZMIN"),
+                        help="the arm controller's own TCP boundary (reduced mode), base frame, mm")
     parser.add_argument("--realsense", action="store_true", help="save one RGB-D snapshot for the reaching phase")
     parser.add_argument("--max-tactile", type=float, default=SafetyConfig.max_tactile_magnitude,
                         help="µT: stop above this baseline-subtracted |B| (all 15 values)")
@@ -82,8 +92,16 @@ def main(argv: list[str] | None = None, clock=None) -> dict:
     parser.add_argument("--fake", action="store_true", help="fake devices: a dry run without hardware")
     parser.add_argument("--replay", type=Path, help="an episode.jsonl to feed to the policy again")
     args = parser.parse_args(argv)
+    if args.arm_speed is not None and not 0 < args.arm_speed <= MAX_SPEED_MM_S:
+        parser.error(f"--arm-speed must be in (0, {MAX_SPEED_MM_S:g}] mm/s, got {args.arm_speed}")
+    try:
+        safety = SafetyConfig(max_tactile_magnitude=args.max_tactile, max_identical=args.max_identical)
+        config = LoopConfig(steps=args.steps, camera_timeout_s=args.timeout, skin_timeout_s=args.timeout,
+                            arm_timeout_s=args.timeout, workspace_m=tuple(args.workspace),
+                            max_step_m=None if args.max_step_mm is None else args.max_step_mm / 1000.0)
+    except ValueError as error:
+        parser.error(str(error))
     log = setup_logging()
-    safety = SafetyConfig(max_tactile_magnitude=args.max_tactile, max_identical=args.max_identical)
     policy = Policy.load(args.policy, safety)
     if args.replay:
         logged, replayed = replay_log(policy, args.replay)
@@ -92,8 +110,6 @@ def main(argv: list[str] | None = None, clock=None) -> dict:
         return {"steps": len(logged), "max_difference": difference}
     if args.out is None:
         parser.error("--out is required to run an episode")
-    config = LoopConfig(steps=args.steps, camera_timeout_s=args.timeout, skin_timeout_s=args.timeout,
-                        arm_timeout_s=args.timeout)
     with contextlib.ExitStack() as stack:
         camera, skin, arm, depth = _devices(args, policy, stack)
         result = run_episode(policy, camera, skin, arm, args.out / "episode.jsonl", config, clock,

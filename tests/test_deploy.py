@@ -9,6 +9,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import sys
 import threading
 import time
@@ -35,7 +36,7 @@ from vital_jax.deploy.export import ResidualPart, export_policy, export_run
 from vital_jax.deploy.fakes import AnySkinDevice, FakeArm, FakeCamera, FakeClock
 from vital_jax.deploy.format import FORMAT_VERSION, flatten_params
 from vital_jax.deploy.hardware import AdapterTimeout, AnySkin, OpenCVCamera, XArm
-from vital_jax.deploy.loop import LoopConfig, read_log, run_episode
+from vital_jax.deploy.loop import LoopConfig, Terminated, read_log, run_episode
 from vital_jax.envs import tactile as sim_tactile
 from vital_jax.data import Normaliser
 from vital_jax.policy.residual import make_frozen, residual_actor
@@ -276,20 +277,27 @@ def test_a_frozen_sensor_stops(run, episode):
     strict = Policy.load(run.export, SafetyConfig(max_identical=3))
     calibrate(strict)
     frame = episode.frames[0]
-    strict.act(frame, BASELINE + 1.0)
-    strict.act(episode.frames[1], BASELINE + 1.0)
-    with pytest.raises(StaleSensor, match="skin: the same reading 3 times"):
-        strict.act(episode.frames[2], BASELINE + 1.0)
+    strict.act(frame, BASELINE + 5.0)  # (not one of the calibration's readings, which the window holds)
+    strict.act(episode.frames[1], BASELINE + 5.0)
+    with pytest.raises(StaleSensor, match="skin: 3 readings in a row repeat one of its last 8"):
+        strict.act(episode.frames[2], BASELINE + 5.0)
     calibrate(strict)
-    strict.act(frame, BASELINE + 1.0)
-    strict.act(frame, BASELINE + 2.0)
+    strict.act(frame, BASELINE + 5.0)
+    strict.act(frame, BASELINE + 6.0)
     with pytest.raises(StaleSensor, match="camera"):
-        strict.act(frame, BASELINE + 3.0)
+        strict.act(frame, BASELINE + 7.0)
     strict.reset()
     strict.calibrate(BASELINE)
     strict.calibrate(BASELINE)
     with pytest.raises(StaleSensor):
         strict.calibrate(BASELINE)
+    # A camera that loops over two stale frames: every frame differs from the one before, yet it stops.
+    calibrate(strict)
+    strict.act(episode.frames[0], BASELINE + 11.0)
+    strict.act(episode.frames[1], BASELINE + 12.0)
+    strict.act(episode.frames[0], BASELINE + 13.0)
+    with pytest.raises(StaleSensor, match="camera: 3 readings in a row"):
+        strict.act(episode.frames[1], BASELINE + 14.0)
 
 
 def test_contact_above_the_limit_stops(policy, episode):
@@ -360,6 +368,16 @@ def test_xarm_moves_in_mm_and_degrees_in_the_base_frame(monkeypatch):
                                atol=1e-4)
     assert ("set_gripper_position", (0.0,), {"wait": False}) in calls  # 1 = closed = pulse 0
     assert calls[-1] == ("set_state", (4,), {})
+    # A boundary is set on the controller (reduced mode, speed capped) before the arm is made ready.
+    calls.clear()
+    XArm("192.0.2.1", speed_mm_s=60.0, boundary_mm=(500, 200, 150, -150, 300, 50))
+    names = [name for name, _, _ in calls]
+    assert names.index("set_reduced_tcp_boundary") < names.index("set_reduced_mode") < names.index("set_state")
+    assert ("set_reduced_tcp_boundary", ([500.0, 200.0, 150.0, -150.0, 300.0, 50.0],), {}) in calls
+    assert ("set_reduced_max_tcp_speed", (60.0,), {}) in calls and ("set_fense_mode", (True,), {}) in calls
+    for bad in ({"speed_mm_s": -5.0}, {"speed_mm_s": 1e4}, {"speed_mm_s": 60.0, "boundary_mm": (1, 2, 3, 4, 5, 6)}):
+        with pytest.raises(ValueError, match="XArm"):
+            XArm("192.0.2.1", **bad)
 
 
 def test_opencv_camera_gives_rgb(tmp_path):
@@ -395,6 +413,94 @@ def test_robot_loop_runs_a_full_episode_on_fake_hardware(run, tmp_path):
     assert replay == {"steps": 60, "max_difference": 0.0}
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--steps", "-3"], "steps must be a positive integer"),
+    (["--arm-speed", "-1"], "--arm-speed must be in"),
+    (["--arm-speed", "5000"], "--arm-speed must be in"),
+    (["--timeout", "0"], "camera_timeout_s must be in"),
+    (["--max-step-mm", "80"], "max_step_m must be in"),
+    (["--workspace", "0.1", "0", "0.1"], "workspace_m must be"),
+    (["--max-identical", "1"], "max_identical must be at least 2"),
+])
+def test_run_robot_refuses_bad_limits(run, tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit):
+        run_robot.main(["--policy", str(run.export), "--out", str(tmp_path / "x"), "--fake", *argv])
+    assert message in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+class UnpluggedSkin:
+    """Calibrates, then raises what a serial port raises when its cable is pulled."""
+
+    def __init__(self, readings):
+        self.readings = list(readings)
+
+    def read(self):
+        if self.readings:
+            return self.readings.pop(0)
+        raise OSError(5, "Input/output error")
+
+    def close(self):
+        pass
+
+
+class LoopingCamera:
+    """Two stale frames in turn: every frame differs from the one before it."""
+
+    def __init__(self):
+        self.frames, self.count = [FakeCamera(SIZE, SIZE + 8, seed=k).read() for k in (1, 2)], 0
+
+    def read(self):
+        self.count += 1
+        return self.frames[self.count % 2]
+
+    def close(self):
+        pass
+
+
+def test_robot_loop_limits_faults_and_signals(policy, tmp_path):
+    """Each ending stops the arm and writes the stop record: a move beyond the loop's step limit or out of its
+    workspace (refused before it is sent), a skin unplugged mid-episode (the device's OSError becomes a
+    HardwareError), a camera looping over two stale frames, and SIGTERM."""
+    calibration = [BASELINE + np.float32(k) for k in (-2, 1, 0, 2, -1)]
+
+    def noisy_skin(n=400):
+        rng = np.random.default_rng(3)
+        return ScriptedSkin(calibration + [BASELINE + rng.normal(0, 2, 15).astype(np.float32) for _ in range(n)])
+
+    def run(camera, skin, config, name):
+        arm = FakeArm()
+        result = run_episode(policy, camera, skin, arm, tmp_path / f"{name}.jsonl", config, FakeClock())
+        records = read_log(tmp_path / f"{name}.jsonl")
+        assert arm.stopped and records[-1]["event"] == "stop"
+        return result, arm, records
+
+    result, arm, records = run(FakeCamera(SIZE, SIZE + 8), noisy_skin(), LoopConfig(steps=20, max_step_m=1e-6),
+                               "step")
+    assert result["reason"] == "SafetyStop" and "beyond the loop's step limit" in result["message"]
+    assert arm.moves == [] and "refused_action" in records[-2]
+    result, arm, records = run(FakeCamera(SIZE, SIZE + 8), noisy_skin(), LoopConfig(steps=400, workspace_m=(0.004,) * 3),
+                               "workspace")
+    assert result["reason"] == "SafetyStop" and "outside the workspace" in result["message"]
+    assert np.all(np.abs(arm.pose[:3]) <= 0.004)  # every move sent stayed inside
+    result, arm, _ = run(FakeCamera(SIZE, SIZE + 8), UnpluggedSkin(calibration + [BASELINE + 5]), LoopConfig(steps=10),
+                         "unplugged")
+    assert (result["reason"], result["steps"]) == ("HardwareError", 1) and "skin: OSError" in result["message"]
+    result, arm, _ = run(LoopingCamera(), noisy_skin(), LoopConfig(steps=10), "looping")
+    assert result["reason"] == "StaleSensor" and "camera" in result["message"]
+    assert len(arm.moves) == 3  # frames B, A (fresh), B, A: the 3rd in a row of repeats stops before its move
+
+    class TerminatingCamera(FakeCamera):
+        def read(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            return super().read()
+
+    with pytest.raises(Terminated):
+        run(TerminatingCamera(SIZE, SIZE + 8), noisy_skin(), LoopConfig(steps=10), "sigterm")
+    records = read_log(tmp_path / "sigterm.jsonl")
+    assert records[-1]["event"] == "stop" and records[-1]["reason"] == "Terminated"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the loop's handler is gone again
+
+
 class ScriptedSkin:
     def __init__(self, readings):
         self.readings = iter(readings)
@@ -418,7 +524,7 @@ def test_robot_loop_stops_the_arm_and_sends_nothing_after_unsafe_input(policy, t
     calibration = [BASELINE + np.float32(k) for k in (-2, 1, 0, 2, -1)]
     pressed = BASELINE + np.float32(500.0 / math.sqrt(15))  # |B| = 500 µT
     arm = FakeArm()
-    result = run_episode(policy, FakeCamera(SIZE, SIZE + 8), ScriptedSkin(calibration + [BASELINE + 1, BASELINE + 2,
+    result = run_episode(policy, FakeCamera(SIZE, SIZE + 8), ScriptedSkin(calibration + [BASELINE + 5, BASELINE + 6,
                                                                                          pressed]),
                          arm, tmp_path / "stop.jsonl", LoopConfig(steps=10), FakeClock())
     assert (result["reason"], result["steps"]) == ("SafetyStop", 2) and "500.0 µT" in result["message"]

@@ -180,6 +180,9 @@ class AnySkin:
         self._reader.close()
 
 
+MAX_SPEED_MM_S = 250.0  # the fastest Cartesian speed the bridge sends the arm: 4x the policies' 60 mm/s
+
+
 class XArm:
     """A UFACTORY xArm through the xArm Python SDK, in position mode, with relative Cartesian moves.
 
@@ -196,13 +199,29 @@ class XArm:
       speed_mm_s: Cartesian speed of each move, mm/s; choose it so the largest per-step move ends within one
         control period (run_robot.py derives it from the exported limits).
       gripper_open, gripper_closed: the xArm Gripper's pulse positions for command 0 (open) and 1 (closed).
+      boundary_mm: (x_max, x_min, y_max, y_min, z_max, z_min) of the tool point in the base frame, mm: set on
+        the controller as its reduced-mode TCP boundary with the TCP speed capped at `speed_mm_s`, so the
+        arm itself refuses to leave the box whatever it is sent (None: the controller's settings stand).
     """
 
-    def __init__(self, ip: str, speed_mm_s: float, gripper_open: float = 850.0, gripper_closed: float = 0.0):
+    def __init__(self, ip: str, speed_mm_s: float, gripper_open: float = 850.0, gripper_closed: float = 0.0,
+                 boundary_mm: tuple[float, ...] | None = None):
+        if not (0 < speed_mm_s <= MAX_SPEED_MM_S):
+            raise ValueError(f"XArm: speed_mm_s must be in (0, {MAX_SPEED_MM_S:g}] mm/s, got {speed_mm_s}")
+        if boundary_mm is not None and (len(boundary_mm) != 6 or not all(
+                boundary_mm[i] > boundary_mm[i + 1] for i in (0, 2, 4))):
+            raise ValueError(f"XArm: boundary_mm must be (x_max, x_min, y_max, y_min, z_max, z_min) with each max "
+                             f"above its min, got {boundary_mm}")
         wrapper = _require("xarm.wrapper", "xarm-python-sdk")
         self._arm = wrapper.XArmAPI(ip, is_radian=False)
         self._check(self._arm.motion_enable(enable=True), "motion_enable")
         self._check(self._arm.set_mode(0), "set_mode(0) (position control)")
+        if boundary_mm is not None:
+            self._check(self._arm.set_reduced_tcp_boundary([float(v) for v in boundary_mm]),
+                        "set_reduced_tcp_boundary")
+            self._check(self._arm.set_reduced_max_tcp_speed(float(speed_mm_s)), "set_reduced_max_tcp_speed")
+            self._check(self._arm.set_fense_mode(True), "set_fense_mode(True) (the boundary enforced)")
+            self._check(self._arm.set_reduced_mode(True), "set_reduced_mode(True)")
         self._check(self._arm.set_state(0), "set_state(0) (ready)")
         self.speed_mm_s, self.gripper_open, self.gripper_closed = speed_mm_s, gripper_open, gripper_closed
         self._gripper_enabled = False
@@ -230,6 +249,8 @@ class XArm:
 
     @staticmethod
     def _check(code, what: str) -> None:
+        if isinstance(code, (list, tuple)):  # some calls of some SDK versions return [code, ...]
+            code = code[0] if code else None
         if code != 0:
             raise HardwareError(f"xArm {what}: returned code {code} (see the SDK's API code documentation)")
 

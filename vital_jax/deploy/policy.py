@@ -85,8 +85,8 @@ class Policy:
         artefact = spec["parameters"].get("act")
         self._act = (load_act(directory / artefact, params, observation_example(config.model),
                               self._init_ensemble(None)) if artefact and directory is not None else jax.jit(act))
-        self._image_repeats = RepeatDetector("camera", self.safety.max_identical)
-        self._tactile_repeats = RepeatDetector("skin", self.safety.max_identical)
+        self._image_repeats = RepeatDetector("camera", self.safety.max_identical, self.safety.stale_window)
+        self._tactile_repeats = RepeatDetector("skin", self.safety.max_identical, self.safety.stale_window)
         self.reset()
 
     @classmethod

@@ -5,7 +5,7 @@ the bridge returns no action. A robot loop catches `UnsafeInput`, stops the arm 
 
   UnsafeInput(ValueError)
     BadObservation   wrong shape, dtype or range, NaN or Inf, a tactile vector of the wrong length
-    StaleSensor      a sensor that repeats its last reading exactly for too long (a frozen stream)
+    StaleSensor      a sensor whose readings repeat recent ones bit for bit (a frozen or looping stream)
     NotCalibrated    an action asked for before the tactile baseline is set
     SafetyStop       the skin feels more than the configured limit, or the policy produced a non-finite action
 
@@ -14,7 +14,9 @@ Safety limits are data (`SafetyConfig`), separate from success detection. Tactil
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import hashlib
 
 import numpy as np
 
@@ -28,7 +30,8 @@ class BadObservation(UnsafeInput):
 
 
 class StaleSensor(UnsafeInput):
-    """A sensor repeated the same reading, bit for bit, for `SafetyConfig.max_identical` readings in a row."""
+    """`SafetyConfig.max_identical` readings in a row of a sensor each repeated, bit for bit, one of its last
+    `SafetyConfig.stale_window` readings."""
 
 
 class NotCalibrated(UnsafeInput):
@@ -49,19 +52,25 @@ class SafetyConfig:
         about 300 µT for a 3 N press (vital_jax.envs.tactile).
       max_raw_tactile: µT; a raw reading with any |value| above it is corrupt (the AnySkin board's MLX90393
         magnetometers measure at most about ±50 mT = 50,000 µT), and raises BadObservation.
-      max_identical: a camera frame or a skin reading equal to the previous one, bit for bit, this many times
-        in a row raises StaleSensor. Real sensors are noisy: exact repeats mean the stream froze.
+      max_identical, stale_window: this many camera frames or skin readings in a row that each equal, bit for
+        bit, one of the sensor's last `stale_window` readings raise StaleSensor: a frozen stream (the same frame
+        again) or a looping one (two or more stale frames in turn, which the previous-frame test never sees).
+        Real sensors are noisy, so exact repeats do not happen by chance; 3 in a row is half a second at 6 Hz,
+        at most 2 steps of motion on a stale view.
     """
 
     max_tactile_magnitude: float = 400.0
     max_raw_tactile: float = 1e5
-    max_identical: int = 10
+    max_identical: int = 3
+    stale_window: int = 8
 
     def __post_init__(self):
         if not self.max_tactile_magnitude > 0 or not self.max_raw_tactile > 0:
             raise ValueError(f"SafetyConfig: limits must be positive, got {self}")
         if self.max_identical < 2:
             raise ValueError(f"SafetyConfig: max_identical must be at least 2, got {self.max_identical}")
+        if self.stale_window < 1:
+            raise ValueError(f"SafetyConfig: stale_window must be at least 1, got {self.stale_window}")
 
 
 def check_image(image, min_side: int) -> np.ndarray:
@@ -104,19 +113,21 @@ def tactile_magnitude(delta: np.ndarray) -> float:
 
 
 class RepeatDetector:
-    """Counts exact repeats of a sensor's readings; raises StaleSensor at `max_identical` in a row."""
+    """Counts a sensor's readings that repeat, bit for bit, one of its last `window` readings (by a hash of
+    their bytes, shape and dtype); raises StaleSensor at `max_identical` in a row (a fresh reading counts 1)."""
 
-    def __init__(self, sensor: str, max_identical: int):
-        self.sensor, self.max_identical = sensor, max_identical
+    def __init__(self, sensor: str, max_identical: int, window: int):
+        self.sensor, self.max_identical, self.window = sensor, max_identical, window
         self.reset()
 
     def reset(self) -> None:
-        self.last, self.count = None, 0
+        self.recent, self.count = collections.deque(maxlen=self.window), 0
 
     def update(self, value: np.ndarray) -> None:
-        if self.last is not None and self.last.shape == value.shape and np.array_equal(self.last, value):
-            self.count += 1
-        else:
-            self.last, self.count = value.copy(), 1
+        value = np.ascontiguousarray(value)
+        digest = hashlib.blake2b(value.tobytes() + str((value.shape, value.dtype.str)).encode(), digest_size=16).digest()
+        self.count = self.count + 1 if digest in self.recent else 1
+        self.recent.append(digest)
         if self.count >= self.max_identical:
-            raise StaleSensor(f"{self.sensor}: the same reading {self.count} times in a row (a frozen stream?)")
+            raise StaleSensor(f"{self.sensor}: {self.count} readings in a row repeat one of its last {self.window} "
+                              "bit for bit (a frozen or looping stream?)")
