@@ -99,7 +99,8 @@ def test_expert_sees_the_target_only_through_its_estimate(expert_runs):
         moved = {**obs, "privileged": {**obs["privileged"],
                                         "goal_pos": obs["privileged"]["goal_pos"] + jnp.asarray(shift[:3]),
                                         "goal_yaw": obs["privileged"]["goal_yaw"] + shift[3]}}
-        compensated = state.replace(estimate_error=state.estimate_error - jnp.asarray(shift, jnp.float32))
+        stds = np.array([experts.ExpertConfig().estimate_std] * 3 + [experts.ExpertConfig().estimate_yaw_std])
+        compensated = state.replace(estimate_error=state.estimate_error - jnp.asarray(shift / stds, jnp.float32))
         action, after = act(obs, state)
         action_moved, after_moved = act(moved, compensated)
         np.testing.assert_allclose(np.asarray(action), np.asarray(action_moved), atol=1e-6)

@@ -126,6 +126,11 @@ def test_killed_rl_run_resumes_from_its_checkpoint(runs):
     assert [r["iteration"] for r in records] == [1, 2, 3, 4]  # iteration 3 redone from the checkpoint at 2
     assert int(runs.learner[0].updates) == 4 * runs.rl_config.utd
     assert int(runs.learner[1].size) == 4
+    # The seam: the row before the checkpoint at 2 (row 1) ends its episode in every world, so no n-step
+    # window runs from it into the fresh episodes the resumed worlds started; a cut, not a termination.
+    done, terminated = (np.asarray(runs.learner[1].data[k]) for k in ("done", "terminated"))
+    assert done[1].all() and not terminated[1].any()
+    assert not done[0].any() and not done[2:].any()  # nothing else ended (pick episodes last 8 s)
     record = json.loads((runs.root / "rl" / "config.json").read_text())
     assert (record["bc_run"], record["data"]) == ("../bc", "../data")  # relative: the tree can move
     assert record["env"]["success_bonus"] == 10.0 and record["env"]["image_size"] == SIZE

@@ -40,6 +40,17 @@ def replay_insert(replay: Replay, transition: dict) -> Replay:
     return replay.replace(data=data, size=replay.size + 1)
 
 
+def replay_cut(replay: Replay) -> Replay:
+    """Marks the last written row of every world an episode end (`done`, not `terminated`: a truncation, so
+    its target still bootstraps from its own stored next_obs). A resumed run restarts its worlds in fresh
+    episodes, so the row before the seam is followed by another episode's first: n-step windows must stop
+    there. An empty buffer is returned as it is."""
+    last = jnp.maximum(replay.size - 1, 0)
+    done = replay.data["done"]
+    cut = done.at[last].set(jnp.where(replay.size > 0, True, done[last]))
+    return replay.replace(data={**replay.data, "done": cut})
+
+
 def n_step_indices(key: jax.Array, size: jnp.ndarray, num_worlds: int, batch_size: int, n: int):
     """Uniform (t, w) starts with t + n - 1 < size, so every step of the window is written."""
     k_t, k_w = jax.random.split(key)

@@ -7,8 +7,9 @@ brief hesitations (a few steps of no motion, started at random). Experts are mea
 
 What an expert knows. Its own tool and hand (the tool point and the hand's pose, as an operator sees and
 feels them) and the skin's readings. Of the target, only a visual estimate: the true hole (or slot) plus an
-error drawn once per episode, `ExpertConfig.estimate_std` per axis (about what the wrist camera resolves
-before the tool covers the hole, docs/images/occlusion.png). The last millimetre is found by touch: the
+error drawn once per episode, `ExpertConfig.estimate_std` per axis (what the wrist camera tells of a hole
+in a faceplate that varies in its housing, before the tool covers it; `card_estimate_std` for the card
+reader's fixed slot). The last millimetres are found by touch: the
 insertion expert lands on the rim, presses gently by regulating what the skin reads, and searches in a
 spiral until the tool drops in — the industrial peg-in-hole strategy; the card expert finds the slot and
 its guiding wall by feel.
@@ -36,8 +37,9 @@ class ExpertConfig:
       uniform per episode; above the task's clearance the tool lands on the rim first and is slid in by
       feel (this is where the tactile signal comes from).
     hesitation_prob: probability per step of starting a hesitation of 3 to `hesitation_steps` steps.
-    estimate_std: per-axis std (m) of the visual estimate of the hole's (slot's) position, one draw an
-      episode; estimate_yaw_std: the same for its yaw (rad).
+    estimate_std: per-axis std (m) of the visual estimate of the hole's position, one draw an episode;
+      estimate_yaw_std: the same for its yaw (rad); card_estimate_std: for the card reader's slot, which sits
+      fixed in the reader (no faceplate to vary), seen to about what the camera resolves, 1.25 mm.
     press_uT: the strongest tactile channel the operator holds while searching on a rim (µT; 25 µT is about
       1 N at the tool's tip on the skin's calibration, 70 µT 3 N, tests/test_tactile.py). Light because
       the rim's friction twists the tool in the grasp, about the pad normal (assets/hand.xml): at 3 N the
@@ -66,6 +68,7 @@ class ExpertConfig:
     align_range: tuple[float, float] = (0.0003, 0.0015)
     estimate_std: float = 0.00175
     estimate_yaw_std: float = 0.01
+    card_estimate_std: float = 0.00125
     press_uT: float = 25.0
     wall_uT: float = 80.0
     seat_uT: float = 150.0
@@ -81,7 +84,7 @@ class ExpertState:
     pause: jax.Array  # steps of hesitation left
     phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
     timer: jax.Array  # steps spent in the phase
-    estimate_error: jax.Array  # (4,): the visual estimate's error (x, y, z in m, yaw in rad) this episode
+    estimate_error: jax.Array  # (4,): the visual estimate's error this episode (x, y, z, yaw) in units of its std
     anchor: jax.Array  # (3,): where the search started (m, world frame): the tool point (insertion), the hand (card)
 
 
@@ -89,10 +92,9 @@ def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
     rng, k_gain, k_align, k_estimate = jax.random.split(rng, 4)
     gain = jax.random.uniform(k_gain, (), minval=config.gain_range[0], maxval=config.gain_range[1])
     align = jax.random.uniform(k_align, (), minval=config.align_range[0], maxval=config.align_range[1])
-    std = jnp.array([config.estimate_std] * 3 + [config.estimate_yaw_std])
     zero = jnp.array(0, jnp.int32)
     return ExpertState(rng=rng, gain=gain, align=align, pause=zero, phase=zero, timer=zero,
-                       estimate_error=std * jax.random.normal(k_estimate, (4,)), anchor=jnp.zeros(3))
+                       estimate_error=jax.random.normal(k_estimate, (4,)), anchor=jnp.zeros(3))
 
 
 def _max_step(env: VisuotactileEnv) -> float:
@@ -191,8 +193,8 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
     def act(obs, state: ExpertState):
         p = obs["privileged"]
         tip, ee = p["tool_pos"], p["ee_pose"]
-        seen = p["goal_pos"] + state.estimate_error[:3]  # the hole's bottom as the operator sees it
-        seen_yaw = p["goal_yaw"] + state.estimate_error[3]
+        seen = p["goal_pos"] + config.estimate_std * state.estimate_error[:3]  # the hole's bottom, as seen
+        seen_yaw = p["goal_yaw"] + config.estimate_yaw_std * state.estimate_error[3]
         entrance_z = seen[2] + depth
         reading = jnp.max(jnp.abs(obs["tactile"]))
         touching = reading > feel
@@ -261,7 +263,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     def act(obs, state: ExpertState):
         p = obs["privileged"]
         stripe, ee = p["tool_pos"], p["ee_pose"]
-        seen = p["goal_pos"] + state.estimate_error[:3]  # the slot (head y, read zone z) as the operator sees it
+        seen = p["goal_pos"] + config.card_estimate_std * state.estimate_error[:3]  # the slot (head y, read zone z)
         reading = jnp.max(jnp.abs(obs["tactile"]))
         touching = reading > feel
         target_z = seen[2]  # mid read zone

@@ -22,6 +22,7 @@ from tqdm import tqdm
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
 from vital_jax.data import load_dataset
+from vital_jax.data.replay import replay_cut
 from vital_jax.envs import AutoReset, Batched, EnvConfig, EpisodeLimit, episode_steps, make_env
 from vital_jax.models import param_count
 from vital_jax.policy.residual import make_frozen
@@ -67,9 +68,14 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
     checkpointer = Checkpointer(run_dir)
     done_iterations = checkpointer.latest_step() or 0
     if done_iterations:
-        learner = checkpointer.restore({"learner": learner})["learner"]
+        # What a resume restores: the learner (actor, critics, optimiser states, update count) and the replay
+        # up to the checkpoint. What restarts: the worlds, in fresh episodes from a key folded with the
+        # iteration, so the replay's last row is cut as an episode end (replay_cut) and no n-step window
+        # crosses the seam; the exploration schedule continues from the iteration.
+        rl_state, replay = checkpointer.restore({"learner": learner})["learner"]
+        learner = (rl_state, replay_cut(replay))
         carry = online.start(env, frozen, jax.random.fold_in(k_start, done_iterations))
-        log.info("resumed at iteration %d", done_iterations)
+        log.info("resumed at iteration %d (the replay cut at row %d)", done_iterations, int(replay.size) - 1)
     log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step",
              rl_config.method, rl_config.preset, param_count(learner[0].actor) / 1e6,
              param_count(learner[0].critic) / 1e6, rl_config.num_worlds, iterations, rl_config.utd)
