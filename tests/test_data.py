@@ -320,3 +320,55 @@ def test_metadata_action_limits_must_be_finite_and_ordered():
     for low, high in (([0.02] * 5, [0.01] * 5), ([-np.inf] * 5, [0.01] * 5)):
         with pytest.raises(DatasetError, match="action_low / action_high must be finite with low <= high"):
             validate_metadata({**good, "action_low": low, "action_high": high}, "m")
+
+
+def _fuzz_paths(node, prefix=()):
+    """Every path (tuple of keys / indices) into a JSON document."""
+    yield prefix
+    children = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, value in children:
+        yield from _fuzz_paths(value, prefix + (key,))
+
+
+FUZZ_VALUES = [None, -1, 0, 1, 2.5, -1e308, 1e308, float("nan"), float("inf"), "", "../x.npz", "/abs.npz", "x",
+               [], [1], ["a", "b"], {}, {"a": 1}, True, False, list(range(50))]
+
+
+def fuzz_document(document, rng, mutations: int = 2):
+    """A copy of a JSON `document` with up to `mutations` random edits: a key deleted, or a value anywhere
+    replaced by one of FUZZ_VALUES (wrong types, NaN, infinities, paths that escape, empty containers)."""
+    import copy
+
+    document = copy.deepcopy(document)
+    for _ in range(rng.integers(1, mutations + 1)):
+        targets = [p for p in _fuzz_paths(document) if p]
+        target = targets[rng.integers(len(targets))]
+        parent = document
+        for key in target[:-1]:
+            parent = parent[key]
+        if isinstance(parent, dict) and rng.random() < 0.25:
+            del parent[target[-1]]
+        else:
+            parent[target[-1]] = copy.deepcopy(FUZZ_VALUES[rng.integers(len(FUZZ_VALUES))])
+    return document
+
+
+def test_fuzzed_metadata_is_accepted_or_refused_with_the_datasets_own_error():
+    """3000 random edits of a valid metadata.json: each is accepted or raises DatasetError, never a raw
+    KeyError, TypeError, AttributeError or ValueError from inside the validator."""
+    from vital_jax.data.format import FORMAT_VERSION, validate_metadata
+
+    valid = {**synthetic_metadata(), "format_version": FORMAT_VERSION,
+             "episodes": [{"file": "episode_00000.npz", "length": 3, "success": True}]}
+    validate_metadata(valid, "valid")
+    rng = np.random.default_rng(0)
+    refused = 0
+    for _ in range(3000):
+        document = fuzz_document(valid, rng)
+        try:
+            validate_metadata(document, "fuzz")
+        except DatasetError:
+            refused += 1
+        except Exception as error:  # noqa: BLE001 (the point of the test)
+            pytest.fail(f"{type(error).__name__}: {error} for {document}")
+    assert refused > 2000  # most edits break the document, and are caught

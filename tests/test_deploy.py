@@ -224,6 +224,27 @@ def test_load_refuses_a_broken_export(run, tmp_path, edit_spec, edit_arrays, mat
         Policy.load(_edited_copy(run, tmp_path, edit_spec, edit_arrays))
 
 
+def test_fuzzed_policy_json_is_accepted_or_refused_with_the_exports_own_error(run, tmp_path):
+    """1000 random edits of a real export's policy.json (test_data.fuzz_document): `read_policy_json`, the
+    check `Policy.load` starts with, accepts each or raises ExportError, never a raw exception."""
+    from test_data import fuzz_document
+    from vital_jax.deploy.format import POLICY_JSON, read_policy_json
+
+    valid = json.loads((run.export / POLICY_JSON).read_text())
+    rng = np.random.default_rng(1)
+    refused = 0
+    for _ in range(1000):
+        document = fuzz_document(valid, rng)
+        (tmp_path / POLICY_JSON).write_text(json.dumps(document))
+        try:
+            read_policy_json(tmp_path)
+        except ExportError:
+            refused += 1
+        except Exception as error:  # noqa: BLE001 (the point of the test)
+            pytest.fail(f"{type(error).__name__}: {error} for {json.dumps(document)[:400]}")
+    assert refused > 100
+
+
 def test_load_refuses_an_artefact_that_is_not_this_policys(run, tmp_path):
     """The ahead-of-time `act` is checked before use: unreadable bytes, or one traced for another network."""
     out = _edited_copy(run, tmp_path)

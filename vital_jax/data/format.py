@@ -66,13 +66,14 @@ def validate_metadata(metadata: dict, where: str) -> None:
     if metadata["format_version"] != FORMAT_VERSION:
         raise DatasetError(f"{where}: format_version {metadata['format_version']}, this code reads "
                            f"{FORMAT_VERSION}")
+    _check_types(metadata, where)
     names = list(metadata["action_names"])
     if names[:len(RELATIVE_ACTIONS)] != list(RELATIVE_ACTIONS):
         raise DatasetError(f"{where}: action_names must start with {list(RELATIVE_ACTIONS)}, got {names}")
     for key in ("action_units", "action_relative", "action_low", "action_high"):
         if len(metadata[key]) != len(names):
             raise DatasetError(f"{where}: {key} has {len(metadata[key])} entries for {len(names)} actions")
-    if metadata["mask"].get("kind") not in MASK_FIELDS:
+    if not isinstance(metadata["mask"].get("kind"), str) or metadata["mask"]["kind"] not in MASK_FIELDS:
         raise DatasetError(f"{where}: mask.kind must be one of {sorted(MASK_FIELDS)}, got {metadata['mask']}")
     if metadata["mask"]["kind"] == "seg" and not metadata["mask"].get("relevant"):
         raise DatasetError(f"{where}: mask.relevant (the kept seg classes) is missing or empty")
@@ -87,6 +88,46 @@ def validate_metadata(metadata: dict, where: str) -> None:
         raise DatasetError(f"{where}: episodes must be a list of {{file, length, success}} entries")
     for index, entry in enumerate(metadata["episodes"]):
         _validate_entry(entry, f"{where}: episodes[{index}]")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value > 0
+
+
+# metadata key -> (what it must be, the test): checked before any value is used.
+METADATA_TYPES = {
+    "task": ("a string", lambda v: isinstance(v, str)),
+    "setting": ("a string", lambda v: isinstance(v, str)),
+    "source": ("an object", lambda v: isinstance(v, dict)),
+    "image_size": ("a positive integer", _is_count),
+    "wrist_intrinsics": ("an object", lambda v: isinstance(v, dict)),
+    "action_names": ("a list of strings", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+    "action_units": ("a list of strings", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+    "action_relative": ("a list of booleans", lambda v: isinstance(v, list) and all(isinstance(x, bool) for x in v)),
+    "action_low": ("a list of numbers", lambda v: isinstance(v, list) and all(_is_number(x) for x in v)),
+    "action_high": ("a list of numbers", lambda v: isinstance(v, list) and all(_is_number(x) for x in v)),
+    "tactile_dim": ("a positive integer", _is_count),
+    "tactile_units": ("a string", lambda v: isinstance(v, str)),
+    "mask": ("an object", lambda v: isinstance(v, dict)),
+}
+MASK_TYPES = {
+    "relevant": ("a list of class indices", lambda v: isinstance(v, list) and all(
+        isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 256 for x in v)),
+    "classes": ("a list of class names", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+}
+
+
+def _check_types(metadata: dict, where: str) -> None:
+    for key, (what, test) in METADATA_TYPES.items():
+        if not test(metadata[key]):
+            raise DatasetError(f"{where}: {key} must be {what}, got {metadata[key]!r:.80}")
+    for key, (what, test) in MASK_TYPES.items():
+        if key in metadata["mask"] and not test(metadata["mask"][key]):
+            raise DatasetError(f"{where}: mask.{key} must be {what}, got {metadata['mask'][key]!r:.80}")
 
 
 def _validate_entry(entry, where: str) -> None:

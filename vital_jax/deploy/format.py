@@ -37,6 +37,24 @@ REQUIRED_NESTED = ("observation.tactile.baseline_readings", "action.names", "act
                    "normalisation.tactile.std", "ensemble.enabled", "ensemble.m", "parameters.base")
 
 
+def _numbers(value) -> bool:
+    return isinstance(value, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+
+
+# Nested fields -> (what they must be, the test), checked before their values are used.
+NESTED_TYPES = {
+    "action.names": ("a list of strings", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+    "action.low": ("a list of numbers", _numbers),
+    "action.high": ("a list of numbers", _numbers),
+    "normalisation.actions.mean": ("a list of numbers", _numbers),
+    "normalisation.actions.std": ("a list of numbers", _numbers),
+    "normalisation.tactile.mean": ("a list of numbers", _numbers),
+    "normalisation.tactile.std": ("a list of numbers", _numbers),
+    "ensemble.enabled": ("a boolean", lambda v: isinstance(v, bool)),
+    "ensemble.m": ("a number", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)),
+}
+
+
 # What an export may ask of the bridge: the datasets are 6 Hz (recorded at 30), and the robot loop's step (a
 # camera frame, one `act`) does not keep a shorter period; a relative step beyond these is no teleoperated
 # motion (the xArm's 1 m/s at 30 Hz is 3.3 cm a step).
@@ -92,6 +110,8 @@ def read_policy_json(directory: Path) -> dict:
         spec = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise ExportError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(spec, dict):
+        raise ExportError(f"{path}: must hold a JSON object, got {type(spec).__name__}")
     missing = [k for k in REQUIRED if k not in spec]
     if missing:
         raise ExportError(f"{path}: missing field(s) {missing}")
@@ -103,6 +123,12 @@ def read_policy_json(directory: Path) -> dict:
             if not isinstance(node, dict) or key not in node:
                 raise ExportError(f"{path}: missing field {dotted}")
             node = node[key]
+    for dotted, (what, test) in NESTED_TYPES.items():
+        node = spec
+        for key in dotted.split("."):
+            node = node[key]
+        if not test(node):
+            raise ExportError(f"{path}: {dotted} must be {what}, got {node!r:.80}")
     action = spec["action"]
     low, high = np.asarray(action["low"], np.float64), np.asarray(action["high"], np.float64)
     if low.shape != (len(action["names"]),) or high.shape != low.shape or not np.all(low <= high):
@@ -119,6 +145,8 @@ def read_policy_json(directory: Path) -> dict:
     readings = spec["observation"]["tactile"]["baseline_readings"]
     if isinstance(readings, bool) or not isinstance(readings, int) or readings < 1:
         raise ExportError(f"{path}: observation.tactile.baseline_readings must be a positive integer, got {readings!r}")
+    if not isinstance(spec["parameters"], dict):
+        raise ExportError(f"{path}: parameters must be an object of file names")
     for role, name in spec["parameters"].items():
         if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
             raise ExportError(f"{path}: parameters.{role} must name a file inside the export directory, got {name!r}")
