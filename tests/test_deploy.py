@@ -416,8 +416,10 @@ def test_opencv_camera_gives_rgb(tmp_path):
 
 def test_robot_loop_runs_a_full_episode_on_fake_hardware(run, tmp_path):
     out = tmp_path / "episode"
+    # A randomly initialised policy drifts: over 60 steps of up to 1 cm it may leave the default 10 cm
+    # workspace (test_robot_loop_limits_faults_and_signals checks that stop); here the box is opened wide.
     result = run_robot.main(["--policy", str(run.export), "--out", str(out), "--fake", "--realsense",
-                             "--steps", "60"], clock=FakeClock())
+                             "--steps", "60", "--workspace", "1", "1", "1"], clock=FakeClock())
     assert (result["reason"], result["steps"]) == ("completed", 60)
     records = read_log(out / "episode.jsonl")
     events = [r["event"] for r in records]
