@@ -97,17 +97,21 @@ def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
                        estimate_error=jax.random.normal(k_estimate, (4,)), anchor=jnp.zeros(3))
 
 
+def _step_limits(env: VisuotactileEnv):
+    """The largest |dx|, |dy|, |dz| (m) and |dyaw| (rad) one action of env executes."""
+    c = env.config
+    return spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)
+
+
 def _max_step(env: VisuotactileEnv) -> float:
     """The largest translation (m) one action of env may ask for, per axis."""
-    c = env.config
-    return float(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)[0])
+    return float(_step_limits(env)[0])
 
 
 def _turn(env: VisuotactileEnv, yaw_error: jax.Array) -> jax.Array:
     """dyaw (rad) that turns the hand half of `yaw_error` a step, within the yaw step env executes (so that
     the recorded action is the executed one)."""
-    c = env.config
-    limit = float(spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)[3])
+    limit = float(_step_limits(env)[3])
     return jnp.clip(0.5 * yaw_error, -limit, limit)
 
 
