@@ -39,7 +39,8 @@ def main() -> None:
                         help="evaluation seed; keep it away from collect.py's --seed (default 0): the same seed "
                              "draws the same starts as the demonstrations")
     parser.add_argument("--no-ensemble", action="store_true",
-                        help="execute the newest chunk's first action (BC runs; an RL policy is always ensembled)")
+                        help="execute the newest chunk's first action even if the BC config ensembles (BC runs; an RL "
+                             "policy's base acts as it was trained)")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--video", type=Path, default=None, help="write GIFs of a few episodes here")
     parser.add_argument("--video-episodes", type=int, default=3)
@@ -56,7 +57,7 @@ def main() -> None:
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     log = setup_logging()
-    policy = load_policy(args.checkpoint, ensemble=not args.no_ensemble)
+    policy = load_policy(args.checkpoint, ensemble=False if args.no_ensemble else None)
     if args.reach:
         options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
                    "learned": {"learned_dir": args.localiser},
@@ -80,7 +81,7 @@ def main() -> None:
     result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params)
     summary = {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": args.setting,
                "episodes": result["episodes"], "successes": result["successes"],
-               "success_rate": result["success_rate"], "ensemble": not args.no_ensemble,
+               "success_rate": result["success_rate"], "ensemble": policy.bc_config.ensemble and not args.no_ensemble,
                "lengths": result["lengths"], "checkpoint": str(args.checkpoint)}
     log.info("%s %s %s: %d/%d successes", policy.task, policy.method, args.setting, result["successes"],
              result["episodes"])

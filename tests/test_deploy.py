@@ -40,7 +40,7 @@ from vital_jax.deploy.loop import LoopConfig, Terminated, read_log, run_episode
 from vital_jax.envs import tactile as sim_tactile
 from vital_jax.data import Normaliser
 from vital_jax.policy.residual import make_frozen, residual_actor
-from vital_jax.policy.visuotactile import bc_actor
+from vital_jax.policy.visuotactile import bc_actor, bc_chunk
 from vital_jax.train import train_bc
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
@@ -127,6 +127,33 @@ def test_act_equals_the_simulator_evaluation_actor(policy, episode):
         np.testing.assert_array_equal(policy.act(np.concatenate([pad, big, pad], axis=1), delta + BASELINE), expected)
 
 
+def test_the_actors_act_as_the_config_ensembles(run, episode):
+    """The BC actor and the residual RL's base follow BCConfig.ensemble: off (the cpu preset), the newest
+    chunk's first action (a reference actor built from bc_chunk alone); on, the temporal ensemble, which
+    differs once there are two predictions to average."""
+    config, params, normaliser, _ = bc.load(run.dir)
+    assert not config.ensemble
+    low, high = np.full(5, -np.inf), np.full(5, np.inf)
+
+    def newest(params, obs, state):
+        return bc_chunk(config, *params, obs)[0], state
+
+    def actions(actor, actor_params):
+        return simulator_actions(actor, actor_params, episode.frames, episode.deltas, low, high)
+
+    first = actions((newest, lambda rng: None), (params, normaliser))
+    np.testing.assert_allclose(actions(bc_actor(config), (params, normaliser)), first, atol=1e-6)
+    on = dataclasses.replace(config, ensemble=True)
+    ensembled = actions(bc_actor(on), (params, normaliser))
+    np.testing.assert_allclose(ensembled[0], first[0], atol=1e-6)
+    assert not np.allclose(ensembled[1:], first[1:], atol=1e-4)
+    rl_config = dataclasses.replace(residual.rl_preset("cpu", "vital"), actor_hidden=(8,), critic_hidden=(8, 8))
+    zero = residual.init(jax.random.PRNGKey(5), rl_config, 2 * config.model.hidden, config.model.action_dim).actor
+    for bc_config, expected in ((config, first), (on, ensembled)):  # a fresh residual is zero: the base acts
+        frozen = make_frozen(bc_config, rl_config, params, normaliser)
+        np.testing.assert_allclose(actions(residual_actor(bc_config), (zero, frozen)), expected, atol=1e-5)
+
+
 def test_baseline_is_the_simulators_median(policy):
     readings = np.random.default_rng(1).normal(0, 50, (5, 15)).astype(np.float32)
     policy.reset()
@@ -141,7 +168,7 @@ def test_export_describes_itself(run, episode):
     record = json.loads((run.dir / "config.json").read_text())
     assert (spec["format_version"], spec["task"], spec["method"], spec["control_hz"]) == (FORMAT_VERSION, "pick",
                                                                                            "visk", 6.0)
-    assert spec["bc"] == record["bc"] and spec["chunk"] == 4 and spec["ensemble"] == {"enabled": True, "m": 0.01}
+    assert spec["bc"] == record["bc"] and spec["chunk"] == 4 and spec["ensemble"] == {"enabled": False, "m": 0.01}
     assert spec["observation"]["wrist_rgb"]["shape"] == [SIZE, SIZE, 3]
     assert (spec["observation"]["tactile"]["dim"], spec["observation"]["tactile"]["baseline_readings"]) == (15, 5)
     assert spec["observation"]["touch"]["used_by_policy"] and spec["observation"]["touch"]["dim"] == 4
@@ -337,7 +364,11 @@ def test_every_action_is_clipped_to_the_exported_limits(run, episode, tmp_path):
     calibrate(narrow)
     got = np.stack([narrow.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
     assert np.all(np.abs(got) <= limit) and np.any(np.abs(got) == limit)
-    np.testing.assert_allclose(got, np.clip(episode.actions, -limit, limit), atol=1e-6)
+    # The touch memory counts the executed (clipped) moves, so the simulator actor runs with the same limits.
+    config, params, normaliser, _ = bc.load(run.dir)
+    expected = simulator_actions(bc_actor(config), (params, normaliser), episode.frames, episode.deltas,
+                                 narrow.action_low, narrow.action_high)
+    np.testing.assert_allclose(got, np.clip(expected, -limit, limit), atol=1e-6)
 
 
 def test_anyskin_protocol_over_a_pseudo_terminal():

@@ -74,6 +74,7 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     model = frozen.bc_config.model
     rl_state = residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim, model.action_dim)
     learner = (rl_state, online.empty_replay(env, frozen, carry, capacity=4))
+    frozen, carry, learner = jax.device_put((frozen, carry, learner), jax.devices()[0])  # as train_rl commits them
     critic_before = jax.tree.map(np.asarray, rl_state.critic)
     start = jax.device_get(carry)  # the iteration donates its carry
     carry, learner, metrics = online.iteration(env, frozen, None, carry, learner, 0)

@@ -41,6 +41,9 @@ class BCConfig:
       learning_rate, batch_size, iterations: Adam's step size, samples per update, updates in the run.
       log_every, eval_every, checkpoint_every: in updates; eval_episodes: simulator episodes per evaluation.
       seed: seeds initialisation, sampling, augmentation and dropout.
+      ensemble: how the policy acts on its chunks: their temporal ensemble (the paper's appendix A1, ACT's
+        m = 0.01), or False the newest chunk's first action. Training is the same either way; the BC actor,
+        the residual RL's base and the export follow this field.
     """
 
     method: str = "vital_bc"
@@ -55,6 +58,7 @@ class BCConfig:
     checkpoint_every: int = 1_000
     eval_episodes: int = 20
     seed: int = 0
+    ensemble: bool = True
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -78,7 +82,11 @@ def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
       but no random shift. A shift moves the target in the wrist image while the label stays, and where the
       target sits relative to the fixed gripper is the cue this policy servoes on: on USB with 32
       demonstrations, a shift of 1 px (2 px at 128) cut held-out R^2 of the lateral actions from 0.77-0.83 to
-      0.41-0.60, and in-domain success from 7/25 to 1/25 (README, "BC design choices").
+      0.41-0.60, and in-domain success from 7/25 to 1/25 (README, "BC design choices"). It acts on the
+      newest chunk's first action, not their temporal ensemble: ensembling 10 chunks at 6 Hz averages 1.7 s
+      of predictions, most made before the tool touched, so the search by feel reacts late (on USB, the same
+      network lands 5.6 mm off the hole instead of 3.6 and pushes at the 36 N cap: 2/50 in-domain ensembled,
+      14/50 not; README, "BC design choices").
     """
     model = dataclasses.replace(bc_model_preset(preset), use_tactile=method != "baku", action_dim=action_dim)
     augment_config = AugmentConfig(semantic=method == "vital_bc")
@@ -86,7 +94,7 @@ def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
         return BCConfig(method, preset, model, augment_config)
     if preset == "cpu":
         return BCConfig(method, preset, model, dataclasses.replace(augment_config, crop_pad=0), batch_size=64,
-                        iterations=3_000, eval_every=1_000, checkpoint_every=500, log_every=50)
+                        iterations=3_000, eval_every=1_000, checkpoint_every=500, log_every=50, ensemble=False)
     raise ValueError(f"unknown preset {preset!r}; known: cpu, paper")
 
 

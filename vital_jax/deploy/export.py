@@ -99,7 +99,7 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
         "action": actions,
         "normalisation": normaliser.to_stats(),
         "chunk": c.chunk,
-        "ensemble": {"enabled": True, "m": DEFAULT_M},
+        "ensemble": {"enabled": config.ensemble, "m": DEFAULT_M},
         "parameters": {"base": BASE_PARAMS},
         "source": source or {},
     }

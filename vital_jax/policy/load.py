@@ -24,17 +24,19 @@ from vital_jax.runs import Checkpointer, read_run_json, resolve_path
 
 
 def make_actor(bc_config: bc.BCConfig, bc_params, normaliser: Normaliser, rl_config: residual.RLConfig | None = None,
-               actor_params=None, ensemble: bool = True, m: float = DEFAULT_M) -> tuple[Callable, Callable, Any]:
-    """(act, init_policy, params) of the one-world policy: the BC actor (chunk -> temporal ensemble), or with
-    `rl_config` and the residual actor's parameters the final base + residual policy (always ensembled)."""
+               actor_params=None, ensemble: bool | None = None, m: float = DEFAULT_M
+               ) -> tuple[Callable, Callable, Any]:
+    """(act, init_policy, params) of the one-world policy: the BC actor (chunk -> temporal ensemble, or the
+    newest chunk's first action: `ensemble`, default the config's), or with `rl_config` and the residual
+    actor's parameters the final base + residual policy (its base acts as the BC config says, as in training)."""
     if rl_config is None:
         act, init = bc_actor(bc_config, ensemble=ensemble, m=m)
         return act, init, (bc_params, normaliser)
     if actor_params is None:
         raise ValueError("an RL policy needs its actor's parameters")
-    if not ensemble or m != DEFAULT_M:
-        raise ValueError(f"an RL policy runs its base ensembled with m={DEFAULT_M}, as it was trained; got "
-                         f"ensemble={ensemble}, m={m}")
+    if (ensemble is not None and ensemble != bc_config.ensemble) or m != DEFAULT_M:
+        raise ValueError(f"an RL policy runs its base as it was trained (ensemble={bc_config.ensemble}, "
+                         f"m={DEFAULT_M}); got ensemble={ensemble}, m={m}")
     act, init = residual_actor(bc_config)
     return act, init, (actor_params, make_frozen(bc_config, rl_config, bc_params, normaliser))
 
@@ -76,9 +78,9 @@ class LoadedPolicy:
         return self.bc_config.model.image_size
 
 
-def load_policy(run_dir: Path, ensemble: bool = True) -> LoadedPolicy:
-    """The latest checkpoint of a BC or an RL run. `ensemble=False` executes the newest chunk's first action
-    (BC runs; an RL policy is always ensembled, as it was trained)."""
+def load_policy(run_dir: Path, ensemble: bool | None = None) -> LoadedPolicy:
+    """The latest checkpoint of a BC or an RL run. `ensemble` turns a BC run's temporal ensembling on or off
+    (default: as its config says; an RL policy's base always acts as it was trained)."""
     run_dir = Path(run_dir)
     record = read_run_json(run_dir, "config.json")
     if "env" not in record:

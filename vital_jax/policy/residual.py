@@ -82,11 +82,12 @@ def compose(frozen: Frozen, base, offset) -> jax.Array:
 
 
 def base_actions(frozen: Frozen, features, ensemble: EnsembleState, m: float = DEFAULT_M):
-    """The temporally ensembled base action per world (zeros for RLPD) and the updated ensembles."""
+    """The base action per world (zeros for RLPD) and the updated ensembles: the temporal ensemble of the BC
+    chunks, or the newest chunk's first action, as the BC config's `ensemble` says."""
     if frozen.rl_config.method == "rlpd":
         return jnp.zeros((features.shape[0], frozen.bc_config.model.action_dim)), ensemble
     chunks = base_chunk(frozen, features)
-    return jax.vmap(functools.partial(temporal_ensemble, m=m))(ensemble, chunks)
+    return jax.vmap(functools.partial(temporal_ensemble, m=m, enabled=frozen.bc_config.ensemble))(ensemble, chunks)
 
 
 @functools.cache  # the same functions for the same config: one compiled rollout per run

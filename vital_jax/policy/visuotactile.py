@@ -23,9 +23,11 @@ def bc_chunk(config: bc.BCConfig, params, normaliser: Normaliser, obs: dict) -> 
 
 
 @functools.cache  # the same functions for the same config: one compiled rollout per config
-def bc_actor(config: bc.BCConfig, ensemble: bool = True, m: float = DEFAULT_M):
+def bc_actor(config: bc.BCConfig, ensemble: bool | None = None, m: float = DEFAULT_M):
     """Returns (act, init_policy) for `vital_jax.envs.rollout` with params = (network params, Normaliser):
-    act(params, obs, EnsembleState) -> (action, state)."""
+    act(params, obs, EnsembleState) -> (action, state). `ensemble`: temporal ensembling on or off (default:
+    the config's `ensemble`)."""
+    ensemble = config.ensemble if ensemble is None else ensemble
 
     def act(params, obs: dict, state: EnsembleState):
         network, normaliser = params

@@ -81,6 +81,11 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
              param_count(learner[0].critic) / 1e6, rl_config.num_worlds, iterations, rl_config.utd)
     metrics_path = run_dir / "metrics.jsonl"
     truncate_metrics(metrics_path, "iteration", done_iterations)
+    # Every input committed to the device, as the iteration's outputs are: a mix of fresh (uncommitted) and
+    # computed (committed) arrays lowers to another executable than the all-committed carry of the second
+    # iteration, which compiled the iteration twice per run (15 s each for the test's tiny networks).
+    device = jax.devices()[0]
+    frozen, demos, carry, learner = jax.device_put((frozen, demos, carry, learner), device)
     bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method)
     window = {"reward": [], "episodes": 0.0, "successes": 0.0}
     tick = time.perf_counter()
