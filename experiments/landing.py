@@ -2,12 +2,15 @@
 it presses — for a trained policy and for the demonstrations it was cloned from.
 
   python experiments/landing.py --checkpoint runs/usb/bc [--data runs/usb/demos] [--episodes 16] [--json FILE]
+      [--ensemble-m off 0.01 -1]
 
 Per episode: `lateral_at_touch_mm`, the tool point's distance from the hole's axis at the first observation
 whose touch memory says touched (`vital_jax.spaces.touch_memory_update`); `search_mm`, the largest lateral
 move the memory holds after it; `peak_uT`, the strongest tactile channel; `min_height_mm`, the tool point's
 lowest height over the hole's bottom (the task's depth: still on the rim; 0: seated); `success`. With
 --data the same for the demonstrations (their privileged poses). Prints medians and writes every episode.
+With --ensemble-m (a BC run) the policy is measured once per rule for acting on its chunks: "off" (the newest
+chunk's first action) or a temporal ensemble with that m (README, "BC design choices").
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 from vital_jax import spaces
 from vital_jax.data import iter_episodes, read_metadata, write_json
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
-from vital_jax.policy.load import load_policy
+from vital_jax.policy.load import load_policy, make_actor
 
 
 def episode_record(tactile, touch, tool_pos, goal_pos, success) -> dict:
@@ -48,17 +51,30 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, required=True, help="a BC or RL run directory")
     parser.add_argument("--data", type=Path, default=None, help="its 6 Hz demonstrations, for comparison")
     parser.add_argument("--episodes", type=int, default=16)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=1000, help="evaluation starts (collect.py's demos use 0)")
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--ensemble-m", nargs="+", default=None, metavar="RULE",
+                        help="BC runs: measure under each rule, 'off' or an ensembling rate m")
     args = parser.parse_args()
     log = setup_logging()
     policy = load_policy(args.checkpoint)
+    rules = {"config": (policy.act, policy.init, policy.params)}
+    if args.ensemble_m is not None:
+        if policy.rl_config is not None:
+            parser.error("--ensemble-m needs a BC run (an RL policy's base acts as it was trained)")
+        try:
+            ms = {rule: None if rule == "off" else float(rule) for rule in args.ensemble_m}
+        except ValueError:
+            parser.error(f"--ensemble-m takes 'off' or numbers, got {args.ensemble_m}")
+        rules = {rule: make_actor(policy.bc_config, policy.bc_params, policy.normaliser, ensemble=m is not None,
+                                  m=0.01 if m is None else m) for rule, m in ms.items()}
     env = eval_env(policy.task, "in_domain", policy_env_config(policy), args.episodes)
-    result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params,
-                      keep=("tactile", "touch"))
-    out = {"checkpoint": str(args.checkpoint), "policy": [
-        episode_record(e["tactile"], e["touch"], e["privileged"]["tool_pos"], e["privileged"]["goal_pos"],
-                       e["success"]) for e in result["episodes_data"]]}
+    out = {"checkpoint": str(args.checkpoint), "seed": args.seed}
+    for rule, (act, init, params) in rules.items():
+        result = evaluate(env, act, init, args.episodes, args.seed, params=params, keep=("tactile", "touch"))
+        name = "policy" if rule == "config" else f"policy_ensemble_{rule}"
+        out[name] = [episode_record(e["tactile"], e["touch"], e["privileged"]["tool_pos"],
+                                    e["privileged"]["goal_pos"], e["success"]) for e in result["episodes_data"]]
     if args.data is not None:
         metadata = read_metadata(args.data)
         out["data"] = str(args.data)
@@ -66,10 +82,9 @@ def main() -> None:
             episode_record(e["tactile"], spaces.episode_touch_memory(e["tactile"], e["actions"]),
                            e["privileged_tool_pos"], e["privileged_goal_pos"], e["success"])
             for e in iter_episodes(args.data, metadata)]
-    for name in ("policy", "demonstrations"):
-        if name in out:
-            out[f"{name}_summary"] = summary(out[name])
-            log.info("%s: %s", name, out[f"{name}_summary"])
+    for name in [k for k in out if k.startswith("policy") or k == "demonstrations"]:
+        out[f"{name}_summary"] = summary(out[name])
+        log.info("%s: %s", name, out[f"{name}_summary"])
     if args.json:
         write_json(args.json, out)
         log.info("wrote %s", args.json)
