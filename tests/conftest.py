@@ -2,14 +2,29 @@
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import functools
+import os
+import shutil
+import tempfile
 
 import jax
 import pytest
 
 from vital_jax.envs import AutoReset, Batched, EpisodeLimit, env_preset, experts, make_env
 from vital_jax.envs.rollout import jit_rollout, split_episodes
+
+# The suite compiles the same program many times over: in new jit wrappers (a config that differs only in
+# its iteration count, a resumed run), and in the subprocesses of the CLI tests. JAX's persistent cache, in a
+# directory of this session (so a fresh clone starts empty), compiles each once. Executables with host
+# callbacks (the native backend's) are never written, so those still compile per process.
+_JIT_CACHE = tempfile.mkdtemp(prefix="vital_jax_jit_cache_")
+atexit.register(shutil.rmtree, _JIT_CACHE, ignore_errors=True)
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _JIT_CACHE
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
+jax.config.update("jax_compilation_cache_dir", _JIT_CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 TEST_IMAGE = 32
 TEST_WORLDS = 2

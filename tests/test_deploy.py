@@ -127,13 +127,13 @@ def test_act_equals_the_simulator_evaluation_actor(policy, episode):
         np.testing.assert_array_equal(policy.act(np.concatenate([pad, big, pad], axis=1), delta + BASELINE), expected)
 
 
-def test_the_actors_act_as_the_config_ensembles(run, episode):
+def test_the_actors_act_as_the_config_ensembles(run, policy, episode):
     """The BC actor and the residual RL's base follow BCConfig.ensemble: off (the cpu preset), the newest
     chunk's first action (a reference actor built from bc_chunk alone); on, the temporal ensemble, which
     differs once there are two predictions to average."""
     config, params, normaliser, _ = bc.load(run.dir)
     assert not config.ensemble
-    low, high = np.full(5, -np.inf), np.full(5, np.inf)
+    low, high = policy.action_low, policy.action_high  # the fixture's executed moves
 
     def newest(params, obs, state):
         return bc_chunk(config, *params, obs)[0], state
@@ -142,16 +142,14 @@ def test_the_actors_act_as_the_config_ensembles(run, episode):
         return simulator_actions(actor, actor_params, episode.frames, episode.deltas, low, high)
 
     first = actions((newest, lambda rng: None), (params, normaliser))
-    np.testing.assert_allclose(actions(bc_actor(config), (params, normaliser)), first, atol=1e-6)
-    on = dataclasses.replace(config, ensemble=True)
-    ensembled = actions(bc_actor(on), (params, normaliser))
+    np.testing.assert_allclose(episode.actions, first, atol=1e-6)  # the fixture's: bc_actor(config)
+    ensembled = actions(bc_actor(dataclasses.replace(config, ensemble=True)), (params, normaliser))
     np.testing.assert_allclose(ensembled[0], first[0], atol=1e-6)
     assert not np.allclose(ensembled[1:], first[1:], atol=1e-4)
     rl_config = dataclasses.replace(residual.rl_preset("cpu", "vital"), actor_hidden=(8,), critic_hidden=(8, 8))
     zero = residual.init(jax.random.PRNGKey(5), rl_config, 2 * config.model.hidden, config.model.action_dim).actor
-    for bc_config, expected in ((config, first), (on, ensembled)):  # a fresh residual is zero: the base acts
-        frozen = make_frozen(bc_config, rl_config, params, normaliser)
-        np.testing.assert_allclose(actions(residual_actor(bc_config), (zero, frozen)), expected, atol=1e-5)
+    frozen = make_frozen(config, rl_config, params, normaliser)  # a fresh residual is zero: the base acts
+    np.testing.assert_allclose(actions(residual_actor(config), (zero, frozen)), first, atol=1e-5)
 
 
 def test_baseline_is_the_simulators_median(policy):

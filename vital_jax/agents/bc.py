@@ -112,13 +112,23 @@ def _optimizer(config: BCConfig) -> optax.GradientTransformation:
     return optax.adam(config.learning_rate)
 
 
+@functools.cache  # one compiled initialiser per network
+def _initialiser(model: BCModelConfig):
+    return jax.jit(BCPolicy(model).init)  # jit: op-by-op init of a ResNet is slow
+
+
 def init(rng: jax.Array, config: BCConfig, normaliser: Normaliser) -> BCState:
-    """Fresh parameters and optimiser state."""
+    """Fresh parameters and optimiser state.
+
+    The parameters are drawn with JAX's non-partitionable threefry: XLA compiles the partitionable one's bits
+    for every parameter tensor apart, and the initialiser took 12 s to compile for the cpu network (15 s for
+    the tests' tiny one) against 6 s (5 s); the draws are as random either way."""
     k_params, rng = jax.random.split(rng)
     c = config.model
     wrist = jnp.zeros((1, c.history, c.image_size, c.image_size, 3))
     tactile = jnp.zeros((1, c.history, c.tactile_input_dim)) if c.use_tactile else None
-    params = jax.jit(BCPolicy(c).init)(k_params, wrist, tactile)  # jit: op-by-op init of a ResNet is slow
+    with jax.threefry_partitionable(False):
+        params = _initialiser(c)(k_params, wrist, tactile)
     opt_state = jax.jit(_optimizer(config).init)(params)
     return BCState(jnp.array(0, jnp.int32), params, opt_state, rng, normaliser)
 

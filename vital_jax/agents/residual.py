@@ -19,6 +19,7 @@ one `lax.scan` and the actor is updated once after them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -148,12 +149,20 @@ def _critic_optimizer(config: RLConfig):
     return optax.adam(config.critic_lr)
 
 
-def init(rng: jax.Array, config: RLConfig, feature_dim: int, action_dim: int) -> RLState:
-    """Fresh networks for `feature_dim` observation features and `action_dim` actions."""
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _init_params(rng: jax.Array, config: RLConfig, feature_dim: int, action_dim: int):
     actor, critic = networks(config, action_dim)
-    k_actor, k_critic, rng = jax.random.split(rng, 3)
-    actor_params = actor.init(k_actor, jnp.zeros((1, feature_dim + action_dim)), jnp.ones(action_dim))
-    critic_params = critic.init(k_critic, jnp.zeros((1, feature_dim + 2 * action_dim)))
+    k_actor, k_critic = jax.random.split(rng)
+    return (actor.init(k_actor, jnp.zeros((1, feature_dim + action_dim)), jnp.ones(action_dim)),
+            critic.init(k_critic, jnp.zeros((1, feature_dim + 2 * action_dim))))
+
+
+def init(rng: jax.Array, config: RLConfig, feature_dim: int, action_dim: int) -> RLState:
+    """Fresh networks for `feature_dim` observation features and `action_dim` actions: one compiled
+    initialiser, drawn with the non-partitionable threefry as `vital_jax.agents.bc.init` explains."""
+    k_params, rng = jax.random.split(rng)
+    with jax.threefry_partitionable(False):
+        actor_params, critic_params = _init_params(k_params, config, feature_dim, action_dim)
     target_params = jax.tree.map(jnp.copy, critic_params)  # its own buffers: the update donates both
     return RLState(jnp.array(0, jnp.int32), actor_params, critic_params, target_params,
                    _actor_optimizer(config).init(actor_params), _critic_optimizer(config).init(critic_params), rng)
