@@ -163,28 +163,35 @@ def test_bad_episode_is_named(dataset, tmp_path, change, message):
         load_dataset(path)
 
 
+def write_npz_bomb(path, arrays: dict, bomb: str) -> None:
+    """Writes `arrays` to the .npz at `path`, member `bomb` a decompression bomb: its header declares the
+    array's shape and dtype, and 8 MB of zeros follow (8 kB compressed)."""
+    import io
+    import zipfile
+
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(arrays[bomb]))
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for key, value in arrays.items():
+            if key == bomb:
+                archive.writestr(f"{key}.npy", header.getvalue() + bytes(8 << 20))
+            else:
+                buffer = io.BytesIO()
+                np.save(buffer, value)
+                archive.writestr(f"{key}.npy", buffer.getvalue())
+
+
 def test_a_member_that_inflates_past_its_header_is_refused_unread(dataset, tmp_path):
     """A decompression bomb: 'actions.npy' declares (3, 5) float32 in its header and holds 8 MB of zeros
-    behind it (8 kB compressed). Refused from the zip directory and the header, before decompression."""
-    import io
+    behind it. Refused from the zip directory and the header, before decompression."""
     import shutil
-    import zipfile
 
     path = tmp_path / "copy"
     shutil.copytree(dataset[0], path)
     name = path / "episode_00001.npz"
     with np.load(name) as data:
         arrays = {k: data[k] for k in data.files}
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(arrays["actions"]))
-    with zipfile.ZipFile(name, "w", zipfile.ZIP_DEFLATED) as archive:
-        for key, value in arrays.items():
-            if key == "actions":
-                archive.writestr("actions.npy", header.getvalue() + bytes(8 << 20))
-            else:
-                buffer = io.BytesIO()
-                np.save(buffer, value)
-                archive.writestr(f"{key}.npy", buffer.getvalue())
+    write_npz_bomb(name, arrays, "actions")
     with pytest.raises(DatasetError, match=r"episode_00001\.npz: member 'actions\.npy' inflates to 8388736 bytes, "
                                            r"its header declares 60"):
         load_dataset(path)

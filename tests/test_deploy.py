@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from test_data import synthetic_episode, synthetic_metadata
+from test_data import synthetic_episode, synthetic_metadata, write_npz_bomb
 from vital_jax import config as config_io
 from vital_jax import spaces
 from vital_jax.agents import bc, residual
@@ -247,6 +247,16 @@ def _first_kernel(arrays: dict) -> str:
 def test_load_refuses_a_broken_export(run, tmp_path, edit_spec, edit_arrays, match):
     with pytest.raises(ExportError, match=match):
         Policy.load(_edited_copy(run, tmp_path, edit_spec, edit_arrays))
+
+
+def test_load_refuses_a_parameter_bomb_unread(run, tmp_path):
+    """A parameter file whose first kernel's member inflates past its header: refused from the headers."""
+    out = _edited_copy(run, tmp_path)
+    with np.load(out / "base_params.npz", allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    write_npz_bomb(out / "base_params.npz", arrays, _first_kernel(arrays))
+    with pytest.raises(ExportError, match=r"base_params\.npz: unreadable .*inflates to 8388\d+ bytes"):
+        Policy.load(out)
 
 
 def test_fuzzed_policy_json_is_accepted_or_refused_with_the_exports_own_error(run, tmp_path):

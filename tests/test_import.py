@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import pickle
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import cv2
@@ -13,6 +15,7 @@ import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
+from test_data import write_npz_bomb
 from vital_jax.data import DatasetError, iter_episodes, load_dataset, read_metadata
 from vital_jax.data.masks import chroma_key_mask, masks_from_npz, masks_from_png_folder
 from vital_jax.data.vital_pickle import ImportOptions, import_vital_pickle
@@ -272,12 +275,23 @@ def test_npz_masks(tmp_path):
     expected = (ids[:, :, 2:10, 0] != 0).astype(np.uint8)  # centre-cropped to 8 x 8
     np.testing.assert_array_equal(masks_from_npz(tmp_path / "ok.npz", num_frames=4, size=8), expected)
     np.savez(tmp_path / "bad.npz", flat=ids[:, :, :, 0].reshape(4, -1), soft=ids.astype(np.float32), masks=ids)
-    for key, message in [("flat", r"shape \(4, 96\), expected \(T, H, W\)"), ("soft", "dtype float32"),
-                         (None, "name the mask array"), ("other", "no array 'other'")]:
+    for key, message in [("flat", r"shape \(4, 96\) in the file's header, expected \(4, H, W\)"),
+                         ("soft", "dtype float32"), (None, "name the mask array"), ("other", "no array 'other'")]:
         with pytest.raises(DatasetError, match=message):
             masks_from_npz(tmp_path / "bad.npz", key, num_frames=4, size=8)
-    with pytest.raises(DatasetError, match=r"ok\.npz \['masks'\]: 4 masks for 5 frames"):
+    with pytest.raises(DatasetError, match=r"ok\.npz \['masks'\]: masks have shape \(4, 8, 12, 1\) in the file's "
+                                           r"header, expected \(5, H, W\)"):
         masks_from_npz(tmp_path / "ok.npz", num_frames=5, size=8)
+    # Refused from the headers, before anything is decompressed: a bomb beside the masks, a giant frame.
+    write_npz_bomb(tmp_path / "bomb.npz", {"masks": ids, "other": ids}, "other")
+    with pytest.raises(DatasetError, match=r"bomb\.npz.*member 'other\.npy' inflates to 8388736 bytes"):
+        masks_from_npz(tmp_path / "bomb.npz", "masks", num_frames=4, size=8)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "|u1", "fortran_order": False, "shape": (4, 8, 100_000)})
+    with zipfile.ZipFile(tmp_path / "wide.npz", "w") as archive:
+        archive.writestr("masks.npy", header.getvalue())  # declares 3.2 MB; nothing behind it is read
+    with pytest.raises(DatasetError, match=r"shape \(4, 8, 100000\) in the file's header.*H and W <= 4096"):
+        masks_from_npz(tmp_path / "wide.npz", num_frames=4, size=8)
 
 
 def test_chroma_key_keeps_the_red_square():

@@ -35,6 +35,7 @@ import numpy as np
 
 from vital_jax.data.errors import DatasetError
 from vital_jax.data.stats import RunningStats
+from vital_jax.npz import npz_headers
 from vital_jax.spaces import RELATIVE_ACTIONS
 
 FORMAT_VERSION = 2
@@ -200,42 +201,35 @@ def _check_contents(arrays: dict[str, np.ndarray], metadata: dict, where: str) -
                                f"skin ({TACTILE_LIMIT_UT:.0e} µT)")
 
 
-HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
 # An episode field that is not in the spec (privileged_<name>) may hold at most this many bytes a step.
 EXTRA_FIELD_BYTES_PER_STEP = 4096
 
 
 def check_npz_sizes(path: Path, metadata: dict, length: int) -> None:
-    """Reads only the .npy headers inside the episode file at `path` and raises DatasetError when a field's
-    declared shape or dtype differs from the spec with T = `length`, an extra field is not (T, ...) or holds
-    more than EXTRA_FIELD_BYTES_PER_STEP a step, or a member would decompress to more than its header says:
-    a file that would inflate past what the dataset declares is refused before it is decompressed."""
+    """Reads only the .npy headers inside the episode file at `path` (`vital_jax.npz.npz_headers`) and raises
+    DatasetError when a field's declared shape or dtype differs from the spec with T = `length`, an extra field
+    is not (T, ...) or holds more than EXTRA_FIELD_BYTES_PER_STEP a step, or a member would decompress to more
+    than its header says: a file that would inflate past what the dataset declares is refused before it is
+    decompressed."""
     spec = _episode_spec(metadata)
-    with zipfile.ZipFile(path) as archive:
-        for info in archive.infolist():
-            name = info.filename.removesuffix(".npy")
-            with archive.open(info) as member:
-                version = np.lib.format.read_magic(member)
-                if version not in HEADER_READERS:
-                    raise DatasetError(f"{path}: member {info.filename!r} is .npy version {version}; readable: "
-                                       f"{sorted(HEADER_READERS)}")
-                shape, _, dtype = HEADER_READERS[version](member)
-            nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-            if name in spec:
-                expected_shape, expected_dtype = spec[name]
-                expected = tuple(length if d is None else d for d in expected_shape)
-                if dtype != expected_dtype:
-                    raise DatasetError(f"{path}: field {name!r} has dtype {dtype} in its header, expected "
-                                       f"{expected_dtype}")
-                if tuple(shape) != expected:
-                    raise DatasetError(f"{path}: field {name!r} has shape {tuple(shape)} in its header, expected "
-                                       f"{expected} (T = {length} from metadata.json)")
-            elif not shape or shape[0] != length or nbytes > EXTRA_FIELD_BYTES_PER_STEP * length:
-                raise DatasetError(f"{path}: extra field {name!r} is {dtype} {tuple(shape)}; extra fields must be "
-                                   f"(T = {length}, ...) and at most {EXTRA_FIELD_BYTES_PER_STEP} bytes a step")
-            if info.file_size > nbytes + 4096:  # the .npy header is at most a few hundred bytes
-                raise DatasetError(f"{path}: member {info.filename!r} inflates to {info.file_size} bytes, its header "
-                                   f"declares {nbytes}")
+    try:
+        headers = npz_headers(path)
+    except ValueError as error:
+        raise DatasetError(f"{path}: {error}") from None
+    for name, (shape, dtype) in headers.items():
+        if name in spec:
+            expected_shape, expected_dtype = spec[name]
+            expected = tuple(length if d is None else d for d in expected_shape)
+            if dtype != expected_dtype:
+                raise DatasetError(f"{path}: field {name!r} has dtype {dtype} in its header, expected "
+                                   f"{expected_dtype}")
+            if shape != expected:
+                raise DatasetError(f"{path}: field {name!r} has shape {shape} in its header, expected "
+                                   f"{expected} (T = {length} from metadata.json)")
+        elif (not shape or shape[0] != length
+              or int(np.prod(shape, dtype=np.int64)) * dtype.itemsize > EXTRA_FIELD_BYTES_PER_STEP * length):
+            raise DatasetError(f"{path}: extra field {name!r} is {dtype} {shape}; extra fields must be "
+                               f"(T = {length}, ...) and at most {EXTRA_FIELD_BYTES_PER_STEP} bytes a step")
 
 
 def read_metadata(directory: Path) -> dict:

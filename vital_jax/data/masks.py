@@ -16,6 +16,7 @@ Frames that are not square are centre-cropped to a square before resizing, exact
 from __future__ import annotations
 
 import re
+import zipfile
 from pathlib import Path
 from typing import Iterable
 
@@ -25,6 +26,10 @@ from PIL import Image
 
 from vital_jax.data.errors import DatasetError
 from vital_jax.images import square_resize
+from vital_jax.npz import npz_headers
+
+# The largest side a mask file's frames may declare (a 4K camera's frames are 3840 x 2160).
+MAX_MASK_SIDE = 4096
 
 _NUMBER = re.compile(r"\d+")
 
@@ -99,23 +104,34 @@ def masks_from_png_folder(folder: Path, num_frames: int, size: int) -> np.ndarra
 def masks_from_npz(path: Path, key: str | None = None, *, num_frames: int, size: int) -> np.ndarray:
     """uint8 (num_frames, size, size) from an `.npz` holding one episode's masks (T, H, W) or (T, H, W, 1).
 
-    key: the array to read; None reads the only array in the file. Read with allow_pickle=False. Raises
-    DatasetError naming the file on a missing or ambiguous key, a wrong shape or dtype, or a wrong count.
+    key: the array to read; None reads the only array in the file. Read with allow_pickle=False, and only that
+    array, after its header (`vital_jax.npz.npz_headers`) has said it is (num_frames, H, W[, 1]) of at most
+    MAX_MASK_SIDE px a side. Raises DatasetError naming the file on a missing or ambiguous key, a wrong shape
+    or dtype, a wrong count, or a member that would inflate past its header.
     """
     path = Path(path)
+    where = f"{path} [{key!r}]" if key is not None else str(path)
     try:
+        headers = npz_headers(path)
+        if key is None and len(headers) != 1:
+            raise DatasetError(f"{path}: holds arrays {sorted(headers)}; name the mask array (key)")
+        name = next(iter(headers)) if key is None else key
+        if name not in headers:
+            raise DatasetError(f"{path}: no array {name!r} (it holds {sorted(headers)})")
+        where = f"{path} [{name!r}]"
+        shape, _ = headers[name]
+        if len(shape) not in (3, 4) or shape[0] != num_frames or max(shape[1:3]) > MAX_MASK_SIDE:
+            raise DatasetError(f"{where}: masks have shape {shape} in the file's header, expected "
+                               f"({num_frames}, H, W) or ({num_frames}, H, W, 1), H and W <= {MAX_MASK_SIDE}")
         with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
+            masks = data[name]
+    except DatasetError:
+        raise
     except FileNotFoundError:
         raise DatasetError(f"{path}: mask file not found") from None
-    except (OSError, ValueError, EOFError) as error:
-        raise DatasetError(f"{path}: unreadable mask file ({type(error).__name__}: {error})") from None
-    if key is None and len(arrays) != 1:
-        raise DatasetError(f"{path}: holds arrays {sorted(arrays)}; name the mask array (key)")
-    name = next(iter(arrays)) if key is None else key
-    if name not in arrays:
-        raise DatasetError(f"{path}: no array {name!r} (it holds {sorted(arrays)})")
-    return binary_masks(arrays[name], num_frames, size, f"{path} [{name!r}]")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        raise DatasetError(f"{where}: unreadable mask file ({type(error).__name__}: {error})") from None
+    return binary_masks(masks, num_frames, size, where)
 
 
 def chroma_key_mask(rgb: np.ndarray, hue_range: tuple[float, float] = (35, 85), min_saturation: float = 60,

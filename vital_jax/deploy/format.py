@@ -19,11 +19,14 @@ the config builds, so loading needs neither Orbax, nor the optimiser state, nor 
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import jax
 import numpy as np
 from flax import traverse_util
+
+from vital_jax.npz import npz_headers
 
 FORMAT_VERSION = 1
 POLICY_JSON = "policy.json"
@@ -82,20 +85,25 @@ def load_params(path: Path, template) -> dict:
     path = Path(path)
     if not path.is_file():
         raise ExportError(f"{path}: parameter file not found")
+    expected = traverse_util.flatten_dict(template, sep="/")
     try:
+        headers = npz_headers(path)  # every array checked against the network before any is decompressed
+        missing, unknown = sorted(set(expected) - set(headers)), sorted(set(headers) - set(expected))
+        if missing or unknown:
+            raise ExportError(f"{path}: parameters do not match the config's network: missing {missing[:5]}, "
+                              f"unexpected {unknown[:5]}")
+        for name, leaf in expected.items():
+            shape, dtype = headers[name]
+            if shape != tuple(leaf.shape) or dtype != leaf.dtype:
+                raise ExportError(f"{path}: array {name!r} is {dtype}{list(shape)}, the config's network needs "
+                                  f"{leaf.dtype}{list(leaf.shape)}")
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as error:
+    except ExportError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise ExportError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
-    expected = traverse_util.flatten_dict(template, sep="/")
-    missing, unknown = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
-    if missing or unknown:
-        raise ExportError(f"{path}: parameters do not match the config's network: missing {missing[:5]}, "
-                          f"unexpected {unknown[:5]}")
-    for name, leaf in expected.items():
-        if arrays[name].shape != leaf.shape or arrays[name].dtype != leaf.dtype:
-            raise ExportError(f"{path}: array {name!r} is {arrays[name].dtype}{list(arrays[name].shape)}, the "
-                              f"config's network needs {leaf.dtype}{list(leaf.shape)}")
+    for name in expected:
         if not np.all(np.isfinite(arrays[name])):
             raise ExportError(f"{path}: array {name!r} holds NaN or Inf")
     return traverse_util.unflatten_dict(arrays, sep="/")
