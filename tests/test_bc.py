@@ -5,6 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import jax
@@ -108,6 +112,41 @@ def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
     shutil.copytree(data_dir, other)
     with pytest.raises(RunMismatch, match="different data"):
         train_bc(config, "pick", other, tmp_path / "whole", ())
+
+
+# The tiny network of `tiny` as train_bc.py overrides of the cpu preset.
+TINY_OVERRIDES = ["model.image_size=16", "model.encoder_width=4", "model.stage_sizes=1,1", "model.hidden=16",
+                  "model.layers=1", "model.heads=2", "model.transformer_width=16", "model.chunk=4", "batch_size=4",
+                  "eval_every=0"]
+
+
+def test_a_sigkilled_training_process_resumes_to_the_same_parameters(data_dir, tmp_path):
+    """Chaos: a real train_bc.py process killed with SIGKILL at a moment after its first checkpoint (mid-step or
+    mid-save), then the same command again: the run completes with the parameters and the loss record of an
+    uninterrupted run."""
+    overrides = TINY_OVERRIDES + ["iterations=100", "checkpoint_every=10", "log_every=5"]
+    command = [sys.executable, str(Path(__file__).resolve().parents[1] / "experiments" / "train_bc.py"),
+               "--task", "pick", "--method", "visk", "--data", str(data_dir), "--out", str(tmp_path / "killed"),
+               "--eval-setting", "--set", *overrides]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while not (tmp_path / "killed" / "checkpoints" / "10").is_dir():
+        assert process.poll() is None, f"train_bc.py ended before its first checkpoint: {process.stderr.read()}"
+        assert time.monotonic() < deadline, "no checkpoint within 240 s"
+        time.sleep(0.01)
+    time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    assert process.wait() == -signal.SIGKILL  # killed, not finished: the test cannot pass vacuously
+    process.stderr.close()
+    killed_at = _losses(tmp_path / "killed")[-1][0]
+    assert 10 <= killed_at < 100
+    done = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert done.returncode == 0, done.stderr
+    config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
+    train_bc(config, "pick", data_dir, tmp_path / "whole", eval_settings=())
+    assert _losses(tmp_path / "killed") == _losses(tmp_path / "whole")
+    params, whole = bc.load(tmp_path / "killed")[1], bc.load(tmp_path / "whole")[1]
+    assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, whole)))
 
 
 def test_resume_drops_a_torn_metrics_line_and_a_killed_save(tmp_path):
