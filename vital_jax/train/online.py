@@ -61,6 +61,7 @@ def _fresh_start(frozen: Frozen, obs: dict, num_worlds: int):
     return features, base, ensemble
 
 
+@functools.partial(jax.jit, static_argnums=0)  # one compiled reset per env (op by op it took 7 s a call)
 def start(env, frozen: Frozen, rng) -> Carry:
     """Resets every world and computes the first base actions."""
     state = env.reset(jax.random.split(rng, env.num_worlds))
