@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import EXPERT_HZ, EXPERT_WORLDS
-from vital_jax.data import (DatasetError, DatasetWriter, compose_actions, iter_episodes, load_dataset,
+from vital_jax.data import (DatasetError, DatasetWriter, Normaliser, compose_actions, iter_episodes, load_dataset,
                             read_metadata, sample_batch, subsample_dataset)
 from vital_jax.data.sim import episode_from_rollout, sim_metadata
 from vital_jax.envs import Batched, make_env
@@ -126,6 +126,16 @@ def test_round_trip_and_stats(dataset):
     np.testing.assert_allclose(stats["actions"]["mean"], actions.mean(0), atol=1e-9)
     np.testing.assert_allclose(stats["actions"]["std"], actions.std(0), atol=1e-7)
     np.testing.assert_allclose(stats["actions"]["max_abs"], np.abs(actions).max(0), atol=1e-9)
+    # The Normaliser: actions per dimension; the 15 tactile axes one scale, the RMS of their stds (closed form).
+    normaliser = Normaliser.from_stats(stats)
+    tactile = np.concatenate([e["tactile"] for e in episodes]).astype(np.float64)
+    np.testing.assert_allclose(normaliser.action_std, actions.std(0), rtol=1e-5)
+    np.testing.assert_allclose(normaliser.tactile_std, np.full(15, np.sqrt(np.mean(tactile.var(0)))), rtol=1e-5)
+    np.testing.assert_allclose(normaliser.tactile(tactile[:3]), (tactile[:3] - tactile.mean(0)) /
+                               normaliser.tactile_std, rtol=1e-4, atol=1e-5)
+    back = Normaliser.from_stats(normaliser.to_stats())  # an export's statistics rebuild the same normaliser
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(normaliser)):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
 
 
 def _rewrite(path, name, **changes):

@@ -41,8 +41,8 @@ class RunningStats:
 
 @struct.dataclass
 class Normaliser:
-    """Per-dimension affine normalisation of actions and tactile readings, and the actions' largest absolute
-    values (the RL phase's action scale): the one form of a dataset's statistics that training, the RL
+    """Affine normalisation of actions (per dimension) and tactile readings (one scale), and the actions'
+    largest absolute values (the RL phase's action scale): the one form of a dataset's statistics that training, the RL
     phase, evaluation and export use (a pytree, jit-friendly; a BC checkpoint carries it)."""
 
     action_mean: jnp.ndarray
@@ -53,13 +53,21 @@ class Normaliser:
 
     @classmethod
     def from_stats(cls, stats: dict) -> "Normaliser":
-        """From stats.json contents (`RunningStats.result` per group); std floored at STD_FLOOR."""
+        """From stats.json contents (`RunningStats.result` per group); std floored at STD_FLOOR.
+
+        Actions are scaled per dimension. The 15 tactile axes share one scale, the root mean square of their
+        stds: they are one physical quantity (µT) with the same sensor noise on every axis (2 µT), and what
+        tells where a touch is lies in their ratios. Scaled per axis, the quietest axes (std 3-4 µT in the
+        USB demonstrations, against 35 on the busiest) turned the noise into half a standard deviation of
+        input, and a ViSk policy landed 0.7 mm further off the hole than with a noiseless skin (README,
+        "What touch is worth")."""
         def values(group, key):
             return np.asarray(stats[group][key], np.float32)
 
+        tactile_std = values("tactile", "std")
+        tactile_scale = np.full_like(tactile_std, np.sqrt(np.mean(np.square(tactile_std))))
         return cls(values("actions", "mean"), np.maximum(values("actions", "std"), STD_FLOOR),
-                   values("actions", "max_abs"), values("tactile", "mean"),
-                   np.maximum(values("tactile", "std"), STD_FLOOR))
+                   values("actions", "max_abs"), values("tactile", "mean"), np.maximum(tactile_scale, STD_FLOOR))
 
     def to_stats(self) -> dict:
         """The statistics as stats.json spells them (the fields this object holds), e.g. for an export."""
