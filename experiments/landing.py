@@ -9,13 +9,14 @@ whose touch memory says touched (`vital_jax.spaces.touch_memory_update`); `searc
 move the memory holds after it; `peak_uT`, the strongest tactile channel; `min_height_mm`, the tool point's
 lowest height over the hole's bottom (the task's depth: still on the rim; 0: seated); `success`. With
 --data the same for the demonstrations (their privileged poses). Prints medians and writes every episode.
-With --ensemble-m (a BC run) the policy is measured once per rule for acting on its chunks: "off" (the newest
+With --noiseless-skin the worlds' skin reads without noise or drift. With --ensemble-m (a BC run) the policy is measured once per rule for acting on its chunks: "off" (the newest
 chunk's first action) or a temporal ensemble with that m (README, "BC design choices").
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from common import setup_logging
@@ -55,6 +56,8 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--ensemble-m", nargs="+", default=None, metavar="RULE",
                         help="BC runs: measure under each rule, 'off' or an ensembling rate m")
+    parser.add_argument("--noiseless-skin", action="store_true",
+                        help="evaluate with the skin's noise and drift off (what its noise costs the policy)")
     args = parser.parse_args()
     log = setup_logging()
     policy = load_policy(args.checkpoint)
@@ -68,8 +71,12 @@ def main() -> None:
             parser.error(f"--ensemble-m takes 'off' or numbers, got {args.ensemble_m}")
         rules = {rule: make_actor(policy.bc_config, policy.bc_params, policy.normaliser, ensemble=m is not None,
                                   m=0.01 if m is None else m) for rule, m in ms.items()}
-    env = eval_env(policy.task, "in_domain", policy_env_config(policy), args.episodes)
-    out = {"checkpoint": str(args.checkpoint), "seed": args.seed}
+    env_config = policy_env_config(policy)
+    if args.noiseless_skin:
+        env_config = dataclasses.replace(env_config, tactile=dataclasses.replace(env_config.tactile, noise_std=0.0,
+                                                                                 drift_std=0.0))
+    env = eval_env(policy.task, "in_domain", env_config, args.episodes)
+    out = {"checkpoint": str(args.checkpoint), "seed": args.seed, "noiseless_skin": args.noiseless_skin}
     for rule, (act, init, params) in rules.items():
         result = evaluate(env, act, init, args.episodes, args.seed, params=params, keep=("tactile", "touch"))
         name = "policy" if rule == "config" else f"policy_ensemble_{rule}"
