@@ -1,7 +1,8 @@
 """Base + residual composition on the frozen BC policy, shared by RL training, evaluation and deployment.
 
   features      = the frozen BC encoders' image and tactile features, concatenated (B, F)
-  base action   = the temporally ensembled BC chunk (data units; zero for RLPD, which has no base policy)
+  base action   = the BC action as its config acts: the temporal ensemble of its chunks or the newest chunk's
+                  first (data units; zero for RLPD, which has no base policy)
   offset        = actor(features, base / action_scale) in [-1, 1]^A, times offset_scale
   action        = base + offset * offset_scale
 """
