@@ -9,8 +9,9 @@ whose touch memory says touched (`vital_jax.spaces.touch_memory_update`); `searc
 move the memory holds after it; `peak_uT`, the strongest tactile channel; `min_height_mm`, the tool point's
 lowest height over the hole's bottom (the task's depth: still on the rim; 0: seated); `success`. With
 --data the same for the demonstrations (their privileged poses). Prints medians and writes every episode.
-With --noiseless-skin the worlds' skin reads without noise or drift. With --ensemble-m (a BC run) the policy is measured once per rule for acting on its chunks: "off" (the newest
-chunk's first action) or a temporal ensemble with that m (README, "BC design choices").
+With --noiseless-skin the worlds' skin reads without noise or drift. With --ensemble-m (a BC run) the policy
+is measured once per rule for acting on its chunks: "off" (the newest chunk's first action) or a temporal
+ensemble with that m (README, "BC design choices").
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 
 from vital_jax import spaces
 from vital_jax.data import iter_episodes, read_metadata, write_json
+from vital_jax.policy import DEFAULT_M
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy, make_actor
 
@@ -70,7 +72,7 @@ def main() -> None:
         except ValueError:
             parser.error(f"--ensemble-m takes 'off' or numbers, got {args.ensemble_m}")
         rules = {rule: make_actor(policy.bc_config, policy.bc_params, policy.normaliser, ensemble=m is not None,
-                                  m=0.01 if m is None else m) for rule, m in ms.items()}
+                                  m=DEFAULT_M if m is None else m) for rule, m in ms.items()}
     env_config = policy_env_config(policy)
     if args.noiseless_skin:
         env_config = dataclasses.replace(env_config, tactile=dataclasses.replace(env_config.tactile, noise_std=0.0,

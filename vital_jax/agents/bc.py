@@ -85,8 +85,8 @@ def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
       0.41-0.60, and in-domain success from 7/25 to 1/25 (README, "BC design choices"). It acts on the
       newest chunk's first action, not their temporal ensemble: ensembling 10 chunks at 6 Hz averages 1.7 s
       of predictions, most made before the tool touched, so the search by feel reacts late (on USB, the same
-      network lands 5.6 mm off the hole instead of 3.6 and pushes at the 36 N cap: 2/50 in-domain ensembled,
-      14/50 not; README, "BC design choices").
+      network first touches 5.2 mm from the hole's axis instead of 4.4 and pushes at the 36 N cap; eval.py
+      in-domain 2/50 ensembled, 14/50 not; README, "BC design choices").
     """
     model = dataclasses.replace(bc_model_preset(preset), use_tactile=method != "baku", action_dim=action_dim)
     augment_config = AugmentConfig(semantic=method == "vital_bc")

@@ -42,8 +42,8 @@ class RunningStats:
 @struct.dataclass
 class Normaliser:
     """Affine normalisation of actions (per dimension) and tactile readings (one scale), and the actions'
-    largest absolute values (the RL phase's action scale): the one form of a dataset's statistics that training, the RL
-    phase, evaluation and export use (a pytree, jit-friendly; a BC checkpoint carries it)."""
+    largest absolute values (the RL phase's action scale): the one form of a dataset's statistics that
+    training, the RL phase, evaluation and export use (a pytree, jit-friendly; a BC checkpoint carries it)."""
 
     action_mean: jnp.ndarray
     action_std: jnp.ndarray
