@@ -4,7 +4,7 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install train baselines ablation test bench blind-push show clean
+.PHONY: install train baselines ablation chaos test bench blind-push show clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -107,6 +107,25 @@ bench: install
 # Can a straight push seat a tool from off the hole's axis? (README, "Physics")
 blind-push: install
 	$(PY) experiments/blind_push.py --tasks usb plug key --json runs/blind_push.json --markdown runs/blind_push.md
+
+# The chaos run (README, "Reliability"): train_bc.py, then train_rl.py on its result, each SIGKILLed at 5 random
+# moments and resumed by the same command, on 4 pick demonstrations and small networks (minutes, not hours).
+CHAOS := runs/chaos
+CHAOS_BC := model.image_size=16 model.encoder_width=4 model.stage_sizes=1,1 model.hidden=16 model.layers=1 \
+            model.heads=2 model.transformer_width=16 model.chunk=4 batch_size=4 eval_every=0 iterations=200 \
+            checkpoint_every=10 log_every=5
+CHAOS_RL := num_worlds=2 warmup_steps=2 actor_warmup_steps=4 critic_hidden=16,16 actor_hidden=16 batch_size=8 \
+            utd=2 log_every=1 env_steps=200 checkpoint_every=4
+
+chaos: install
+	@test -f $(CHAOS)/demos/metadata.json || { \
+	    $(PY) experiments/collect.py --task pick --episodes 4 --preset cpu --out $(CHAOS)/demos_30hz && \
+	    $(PY) experiments/subsample.py --data $(CHAOS)/demos_30hz --hz 6 --out $(CHAOS)/demos; }
+	rm -rf $(CHAOS)/bc $(CHAOS)/rl
+	$(PY) experiments/chaos.py --trainer bc --task pick --data $(CHAOS)/demos --out $(CHAOS)/bc \
+	    --json $(CHAOS)/chaos_bc.json --set $(CHAOS_BC)
+	$(PY) experiments/chaos.py --trainer rl --task pick --bc $(CHAOS)/bc/killed --out $(CHAOS)/rl \
+	    --json $(CHAOS)/chaos_rl.json --set $(CHAOS_RL)
 
 clean:
 	rm -rf .venv runs

@@ -5,10 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -21,6 +19,9 @@ from vital_jax.agents import bc, residual
 from vital_jax.data import DatasetWriter, load_dataset, sample_batch
 from vital_jax.runs import RunMismatch
 from vital_jax.train import train_bc
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import chaos  # noqa: E402
 
 
 def tiny(method: str) -> bc.BCConfig:
@@ -128,16 +129,9 @@ def test_a_sigkilled_training_process_resumes_to_the_same_parameters(data_dir, t
     command = [sys.executable, str(Path(__file__).resolve().parents[1] / "experiments" / "train_bc.py"),
                "--task", "pick", "--method", "visk", "--data", str(data_dir), "--out", str(tmp_path / "killed"),
                "--eval-setting", "--set", *overrides]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 240
-    while not (tmp_path / "killed" / "checkpoints" / "10").is_dir():
-        assert process.poll() is None, f"train_bc.py ended before its first checkpoint: {process.stderr.read()}"
-        assert time.monotonic() < deadline, "no checkpoint within 240 s"
-        time.sleep(0.01)
-    time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
-    assert process.wait() == -signal.SIGKILL  # killed, not finished: the test cannot pass vacuously
-    process.stderr.close()
+    checkpoint = tmp_path / "killed" / "checkpoints" / "10"
+    # Killed, not finished: the test cannot pass vacuously.
+    assert chaos.run_killed(command, tmp_path / "train_bc.log", checkpoint.is_dir, 0.05, timeout=240)
     killed_at = _losses(tmp_path / "killed")[-1][0]
     assert 10 <= killed_at < 100
     done = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -1,11 +1,13 @@
 """The training layer: one online RL iteration on a tiny env, the demonstrations' reward against the env's, a
-killed RL run that resumes, and a moved tree of runs that still evaluates and exports."""
+SIGKILLed train_rl.py process that resumes, and a moved tree of runs that still evaluates and exports."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import shutil
+import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import jax
@@ -15,6 +17,7 @@ import pytest
 
 from conftest import EXPERT_HZ
 from test_data import synthetic_episode, synthetic_metadata
+from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
 from vital_jax.data import DatasetWriter, load_dataset
 from vital_jax.data.sim import episode_from_rollout, sim_metadata
@@ -23,6 +26,9 @@ from vital_jax.deploy.export import export_run
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy
 from vital_jax.train import online, rl_env, train_bc, train_rl
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import chaos  # noqa: E402
 
 SIZE = 16
 
@@ -35,16 +41,15 @@ def tiny_bc(method: str, action_dim: int, image_size: int) -> bc.BCConfig:
                                eval_every=0)
 
 
-def tiny_rl(method: str = "vital", **changes) -> residual.RLConfig:
-    return dataclasses.replace(residual.rl_preset("cpu", method), num_worlds=2, warmup_steps=2, actor_warmup_steps=4,
-                               critic_hidden=(16, 16), actor_hidden=(16,), batch_size=8, utd=2, log_every=1,
-                               **changes)
+# The tiny learner as train_rl.py overrides of the cpu preset.
+TINY_RL = ["num_worlds=2", "warmup_steps=2", "actor_warmup_steps=4", "critic_hidden=16,16", "actor_hidden=16",
+           "batch_size=8", "utd=2", "log_every=1"]
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """A tree root/{data, bc, rl}: a tiny ViSk run on synthetic pick data, and a ViTaL run on it that was
-    killed after 3 of 4 iterations (its last checkpoint at 2) and resumed."""
+    """A tree root/{data, bc, rl}: a tiny ViSk run on synthetic pick data, and a ViTaL run on it by a real
+    train_rl.py process, SIGKILLed as soon as its checkpoint at iteration 8 of 20 was written, then resumed."""
     root = tmp_path_factory.mktemp("runs") / "tree"
     writer = DatasetWriter(root / "data", {**synthetic_metadata(), "control_hz": 6.0})
     rng = np.random.default_rng(1)
@@ -52,11 +57,15 @@ def runs(tmp_path_factory):
         writer.add(synthetic_episode(rng, length))
     writer.close()
     train_bc(tiny_bc("visk", 5, SIZE), "pick", root / "data", root / "bc", eval_settings=())
-    rl_config = tiny_rl(env_steps=8, checkpoint_every=2)
-    train_rl(rl_config, "pick", root / "bc", root / "rl", stop_after=3)
-    killed = [json.loads(line)["iteration"] for line in (root / "rl" / "metrics.jsonl").read_text().splitlines()]
-    learner = train_rl(rl_config, "pick", root / "bc", root / "rl")
-    return SimpleNamespace(root=root, killed=killed, learner=learner, rl_config=rl_config)
+    overrides = TINY_RL + ["env_steps=40", "checkpoint_every=4"]
+    command = [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method",
+               "vital", "--bc", str(root / "bc"), "--out", str(root / "rl"), "--set", *overrides]
+    rl_dir = root / "rl"
+    assert chaos.run_killed(command, root.parent / "train_rl.log", lambda: 8 in chaos.checkpoint_steps(rl_dir), 0.0)
+    killed, seam = chaos.logged_steps(rl_dir, "iteration"), chaos.checkpoint_steps(rl_dir)[-1]
+    rl_config = config_io.override(residual.rl_preset("cpu", "vital"), overrides)
+    learner = train_rl(rl_config, "pick", root / "bc", rl_dir)  # the same run, resumed in this process
+    return SimpleNamespace(root=root, killed=killed, seam=seam, learner=learner, rl_config=rl_config)
 
 
 def _frozen(run_dir):
@@ -121,17 +130,17 @@ def test_demo_reward_equals_the_env_reward(expert_runs, runs, tmp_path):
     assert any(e["success"] for e in episodes) and float(np.max(env_rewards)) > 5.0  # the bonus is in there
 
 
-def test_killed_rl_run_resumes_from_its_checkpoint(runs):
-    assert runs.killed == [1, 2, 3]
+def test_a_sigkilled_rl_process_resumes_without_crossing_its_seam(runs):
+    assert runs.seam >= 8 and runs.killed == list(range(1, len(runs.killed) + 1)) and runs.killed[-1] >= runs.seam
     records = [json.loads(line) for line in (runs.root / "rl" / "metrics.jsonl").read_text().splitlines()]
-    assert [r["iteration"] for r in records] == [1, 2, 3, 4]  # iteration 3 redone from the checkpoint at 2
-    assert int(runs.learner[0].updates) == 4 * runs.rl_config.utd
-    assert int(runs.learner[1].size) == 4
-    # The seam: the row before the checkpoint at 2 (row 1) ends its episode in every world, so no n-step
+    assert [r["iteration"] for r in records] == list(range(1, 21))  # contiguous: redone from the checkpoint
+    assert int(runs.learner[0].updates) == 20 * runs.rl_config.utd
+    assert int(runs.learner[1].size) == 20
+    # The seam: the row before the checkpoint it resumed from ends its episode in every world, so no n-step
     # window runs from it into the fresh episodes the resumed worlds started; a cut, not a termination.
     done, terminated = (np.asarray(runs.learner[1].data[k]) for k in ("done", "terminated"))
-    assert done[1].all() and not terminated[1].any()
-    assert not done[0].any() and not done[2:].any()  # nothing else ended (pick episodes last 8 s)
+    assert done[runs.seam - 1].all() and not terminated[runs.seam - 1].any()
+    assert not np.delete(done, runs.seam - 1, axis=0).any()  # nothing else ended (pick episodes last 48 steps)
     record = json.loads((runs.root / "rl" / "config.json").read_text())
     assert (record["bc_run"], record["data"]) == ("../bc", "../data")  # relative: the tree can move
     assert record["env"]["success_bonus"] == 10.0 and record["env"]["image_size"] == SIZE
