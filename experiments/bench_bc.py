@@ -1,12 +1,12 @@
 """BC training throughput per preset and method, against this machine's matmul peak.
 
-  python experiments/bench_bc.py [--presets cpu paper] [--methods baku visk vital_bc] [--json FILE]
+  python experiments/bench_bc.py [--presets cpu paper] [--methods baku visk vital_bc] [--seeds 3] [--json FILE]
 
 Times the whole compiled `train_step` (sampling from the on-device dataset, augmentation, forward,
 backward, Adam) at each preset's batch size and image size. Records: `preset`, `method`, `batch`,
-`image_size`, `params`, `samples_per_s`, `flops_per_sample` (XLA's count for the network's forward +
-backward; augmentation and the optimiser excluded), `peak_fraction` (achieved FLOP/s over the measured
-fp32 matmul peak), `compile_s`.
+`image_size`, `params`, `seeds` (0: the plain step), `seed_batch`, `samples_per_s` (of all seeds),
+`flops_per_sample` (XLA's count for the network's forward + backward; augmentation and the optimiser
+excluded), `peak_fraction` (achieved FLOP/s over the measured fp32 matmul peak), `compile_s`.
 
 `--parts` also profiles the cpu preset's step part by part, each part jit-compiled and timed alone at the
 preset's batch: sampling the batch, augmentation, the image encoder's forward + backward, the tactile MLP's,
@@ -34,24 +34,33 @@ from vital_jax.data import load_dataset, sample_batch, write_json
 from vital_jax.models import BCPolicy, compiled_cost, param_count, train_step_flops_per_sample
 
 
-def bench(preset: str, method: str, data_dir: Path, steps: int) -> dict:
+def bench(preset: str, method: str, data_dir: Path, steps: int, seeds: int = 0, seed_batch: int = 1) -> dict:
+    """The plain `train_step` (seeds 0), or `train_step_seeds` on `seeds` states in groups of `seed_batch`;
+    `samples_per_s` counts the samples of all seeds."""
     config = bc.bc_preset(preset, method, action_dim=4)
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
     arrays = jax.device_put(data.arrays)
-    state = bc.init(jax.random.PRNGKey(0), config, data.normaliser())
-    params = param_count(state.params)
+    states = [bc.init(jax.random.PRNGKey(seed), config, data.normaliser()) for seed in range(max(seeds, 1))]
+    params = param_count(states[0].params)
+    if seeds:  # as train_bc steps them: groups of seed_batch stacked states, one call of the vmapped step each
+        state = [bc.stack_states(states[i:i + seed_batch]) for i in range(0, seeds, seed_batch)]
+
+        def step(config, groups, arrays):
+            return map(list, zip(*[bc.train_step_seeds(config, group, arrays) for group in groups]))
+    else:
+        state, step = states[0], bc.train_step
     start = time.perf_counter()
-    state, metrics = bc.train_step(config, state, arrays)
+    state, metrics = step(config, state, arrays)
     jax.block_until_ready(metrics)
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     for _ in range(steps):
-        state, metrics = bc.train_step(config, state, arrays)
+        state, metrics = step(config, state, arrays)
     jax.block_until_ready(metrics)
-    rate = steps * config.batch_size / (time.perf_counter() - start)
+    rate = steps * config.batch_size * max(seeds, 1) / (time.perf_counter() - start)
     return {"preset": preset, "method": method, "batch": config.batch_size, "image_size": config.model.image_size,
             "params": params, "samples_per_s": rate, "flops_per_sample": train_step_flops_per_sample(config.model),
-            "compile_s": compile_s, "steps": steps}
+            "compile_s": compile_s, "steps": steps, "seeds": seeds, "seed_batch": seed_batch if seeds else 0}
 
 
 def _time_part(name: str, function, args: tuple, repeats: int, peak: float) -> dict:
@@ -130,6 +139,9 @@ def main() -> None:
                         help="timed steps per preset")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--parts", action="store_true", help="also profile the cpu preset's step part by part")
+    parser.add_argument("--seeds", type=int, default=0,
+                        help="also time bc.train_step_seeds: one seed, and this many in groups of one and "
+                             "all in one group")
     args = parser.parse_args()
     log = setup_logging()
     peak = matmul_gflops()
@@ -139,17 +151,22 @@ def main() -> None:
         for preset in args.presets:
             size = bc.bc_preset(preset, "baku", 4).model.image_size
             data_dir = synthetic_dataset(Path(tmp) / preset, size)
+            # The plain step; train_bc's one seed (a group of 1); N seeds in groups of 1; N in one group.
+            variants = [(0, 1)] + sorted({(1, 1), (args.seeds, 1), (args.seeds, args.seeds)}) * (args.seeds > 0)
             for method in args.methods:
-                record = bench(preset, method, data_dir, args.steps[preset == "paper"])
-                record["peak_fraction"] = record["flops_per_sample"] * record["samples_per_s"] / (peak * 1e9)
-                record["peak_gflops"] = peak
-                records.append(record)
-                log.info("%s", record)
-    print(f"{'preset':6s} {'method':9s} {'params':>8s} {'batch':>5s} {'px':>4s} {'samples/s':>10s} "
+                for seeds, seed_batch in variants:
+                    record = bench(preset, method, data_dir, args.steps[preset == "paper"], seeds, seed_batch)
+                    record["peak_fraction"] = record["flops_per_sample"] * record["samples_per_s"] / (peak * 1e9)
+                    record["peak_gflops"] = peak
+                    records.append(record)
+                    log.info("%s", record)
+    print(f"{'preset':6s} {'method':9s} {'params':>8s} {'batch':>5s} {'px':>4s} {'seeds':>9s} {'samples/s':>10s} "
           f"{'MFLOP/sample':>12s} {'of peak':>8s}")
     for r in records:
+        seeds = f"{r['seeds']} by {r['seed_batch']}" if r["seeds"] else "plain"
         print(f"{r['preset']:6s} {r['method']:9s} {r['params'] / 1e6:7.2f}M {r['batch']:5d} {r['image_size']:4d} "
-              f"{r['samples_per_s']:10.1f} {r['flops_per_sample'] / 1e6:12.1f} {100 * r['peak_fraction']:7.1f}%")
+              f"{seeds:>9s} {r['samples_per_s']:10.1f} {r['flops_per_sample'] / 1e6:12.1f} "
+              f"{100 * r['peak_fraction']:7.1f}%")
     parts = []
     if args.parts:
         with tempfile.TemporaryDirectory() as tmp:

@@ -2,9 +2,12 @@
 
   python experiments/train_bc.py --task usb --method vital_bc --preset cpu --data runs/usb/demos \
       --out runs/usb/bc [--set iterations=500 model.layers=2 ...] [--eval-setting in_domain]
+      [--seeds 0 1 2 [--seed-batch 1]]
 
 Writes RUN/config.json, RUN/stats.json, RUN/metrics.jsonl and RUN/checkpoints/. Run the same command
 again after an interruption and it resumes from the last checkpoint, with the same subsequent losses.
+With --seeds, the seeds train in one compiled program into RUN/seed0, RUN/seed1, ... (each a whole run);
+--seed-batch of them are vmapped at a time (1, one after another, is the fastest on a CPU; on a GPU, all).
 """
 
 from __future__ import annotations
@@ -31,11 +34,19 @@ def main() -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. iterations=500 model.layers=2 augment.crop_pad=0")
     parser.add_argument("--eval-setting", nargs="*", default=["in_domain"], choices=tuple(SETTINGS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="train these seeds at once, into OUT/seed<S> (default: the config's seed, into OUT)")
+    parser.add_argument("--seed-batch", type=int, default=1, help="seeds vmapped at a time (with --seeds)")
     args = parser.parse_args()
+    if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
+        parser.error(f"--seeds {args.seeds}: the seeds must be distinct")
+    if args.seed_batch < 1:
+        parser.error(f"--seed-batch {args.seed_batch}: at least 1")
     log = setup_logging()
     config = bc.bc_preset(args.preset, args.method, len(read_metadata(args.data)["action_names"]))
     config = config_io.override(config, args.set)
-    train_bc(config, args.task, args.data, args.out, tuple(args.eval_setting))
+    train_bc(config, args.task, args.data, args.out, tuple(args.eval_setting), seeds=args.seeds,
+             seed_batch=args.seed_batch)
     log.info("wrote %s", args.out)
 
 

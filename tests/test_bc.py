@@ -115,6 +115,36 @@ def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
         train_bc(config, "pick", other, tmp_path / "whole", ())
 
 
+def test_seeds_trained_in_one_program_equal_each_seed_trained_alone(data_dir, tmp_path):
+    """Seeds 0 and 1 trained together, vmapped (seed_batch 2, the GPU path), killed after 4 of 6 updates and
+    resumed: each seed's run equals that seed trained alone by a plain loop over `bc.train_step` (not
+    train_bc), within float tolerance: its own initial draw, batches, augmentation and dropout."""
+    config = tiny("visk")
+    runs = tmp_path / "seeds"
+    train_bc(config, "pick", data_dir, runs, eval_settings=(), stop_after=4, seeds=(0, 1), seed_batch=2)
+    states = train_bc(config, "pick", data_dir, runs, eval_settings=(), seeds=(0, 1), seed_batch=2)
+    data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
+    arrays = jax.device_put(data.arrays)
+    for index, seed in enumerate((0, 1)):
+        state = bc.init(jax.random.PRNGKey(seed), config, data.normaliser())
+        alone = []
+        for _ in range(config.iterations):
+            state, metrics = bc.train_step(config, state, arrays)
+            alone.append(float(metrics["loss"]))
+        together = _losses(runs / f"seed{seed}")
+        assert [s for s, _ in together] == list(range(1, 7))
+        np.testing.assert_allclose([loss for _, loss in together], alone, rtol=1e-4)
+        loaded, params, _, _ = bc.load(runs / f"seed{seed}")
+        assert loaded == dataclasses.replace(config, seed=seed)
+        for saved, returned, reference in zip(*map(jax.tree.leaves, (params, bc.unstack_state(states, index).params,
+                                                                     state.params))):
+            np.testing.assert_array_equal(saved, returned)
+            # Adam moves each parameter by about the learning rate (1e-4) a step whatever the gradient's size,
+            # so rounding in a near-zero gradient shows up to ~1e-6; a different update would be ~1e-4 off.
+            np.testing.assert_allclose(saved, reference, rtol=1e-4, atol=1e-5)
+    assert _losses(runs / "seed0") != _losses(runs / "seed1")
+
+
 # The tiny network of `tiny` as train_bc.py overrides of the cpu preset.
 TINY_OVERRIDES = ["model.image_size=16", "model.encoder_width=4", "model.stage_sizes=1,1", "model.hidden=16",
                   "model.layers=1", "model.heads=2", "model.transformer_width=16", "model.chunk=4", "batch_size=4",

@@ -35,6 +35,11 @@ class Checkpointer:
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
 
+    def drop_after(self, step: int) -> None:
+        """Deletes the checkpoints after `step` (a resume that redoes them)."""
+        for later in [s for s in self.manager.all_steps() if s > step]:
+            self.manager.delete(later)
+
     def save(self, step: int, items: dict) -> None:
         """Saves named pytrees (e.g. {"state": ...}, or the RL learner beside its actor alone)."""
         args = ocp.args.Composite(**{name: ocp.args.StandardSave(tree) for name, tree in items.items()})

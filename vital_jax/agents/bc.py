@@ -179,12 +179,38 @@ def _update(config: BCConfig, state: BCState, batch: dict) -> tuple[BCState, dic
 update = jax.jit(_update, static_argnums=0, donate_argnums=1)
 
 
-@functools.partial(jax.jit, static_argnums=0, donate_argnums=1)
-def train_step(config: BCConfig, state: BCState, arrays: DatasetArrays) -> tuple[BCState, dict]:
-    """Samples a batch from the on-device dataset with the state's rng, then `update` — one compiled step."""
+def _train_step(config: BCConfig, state: BCState, arrays: DatasetArrays) -> tuple[BCState, dict]:
     rng, k_sample = jax.random.split(state.rng)
     batch = sample_batch(k_sample, arrays, config.batch_size)
     return _update(config, state.replace(rng=rng), batch)
+
+
+@functools.partial(jax.jit, static_argnums=0, donate_argnums=1)
+def train_step(config: BCConfig, state: BCState, arrays: DatasetArrays) -> tuple[BCState, dict]:
+    """Samples a batch from the on-device dataset with the state's rng, then `update` — one compiled step."""
+    return _train_step(config, state, arrays)
+
+
+@functools.partial(jax.jit, static_argnums=0, donate_argnums=1)
+def train_step_seeds(config: BCConfig, states: BCState, arrays: DatasetArrays) -> tuple[BCState, dict]:
+    """`train_step` vmapped over independent seeds: `states` stacked on a leading seed axis (each with its own
+    parameters, optimiser state and rng, so its own batches, augmentation and dropout), the dataset shared.
+    Vmapped seeds turn every convolution into a grouped one (the seeds' kernels side by side), which XLA runs
+    far below a plain convolution's speed on a CPU; there, groups of one seed (`train_bc`'s seed_batch 1) are
+    fastest, on a GPU all seeds at once (README, "Throughput"). A group of one steps the plain program."""
+    if jax.tree.leaves(states)[0].shape[0] == 1:
+        state, metrics = _train_step(config, unstack_state(states, 0), arrays)
+        return stack_states([state]), jax.tree.map(lambda m: m[None], metrics)
+    return jax.vmap(functools.partial(_train_step, config), in_axes=(0, None))(states, arrays)
+
+
+def stack_states(states: list[BCState]) -> BCState:
+    """Independent states on a leading seed axis (for `train_step_seeds`)."""
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *states)
+
+
+def unstack_state(states: BCState, index: int) -> BCState:
+    return jax.tree.map(lambda leaf: leaf[index], states)
 
 
 def predict_chunks(config: BCConfig, params, normaliser: Normaliser, wrist_rgb: jax.Array,
