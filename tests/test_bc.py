@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -171,6 +172,28 @@ def test_a_sigkilled_training_process_resumes_to_the_same_parameters(data_dir, t
     assert _losses(tmp_path / "killed") == _losses(tmp_path / "whole")
     params, whole = bc.load(tmp_path / "killed")[1], bc.load(tmp_path / "whole")[1]
     assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, whole)))
+
+
+def test_bc_on_four_host_devices_equals_one_and_restores_on_one(data_dir, tmp_path):
+    """The mesh: train_bc.py on 4 forced host devices (each batch split 4 ways, the gradient all-reduced by
+    XLA) against the same run on this process's one device; its checkpoint restores here, on one."""
+    overrides = TINY_OVERRIDES + ["iterations=6", "log_every=1", "checkpoint_every=3"]
+    config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
+    assert config == tiny("visk")  # the suite's compiled step
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    command = [sys.executable, str(chaos.ROOT / "experiments" / "train_bc.py"), "--task", "pick", "--method", "visk",
+               "--data", str(data_dir), "--out", str(tmp_path / "four"), "--eval-setting", "--set", *overrides]
+    done = subprocess.run(command, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "batch split over 4 devices" in done.stderr
+    train_bc(config, "pick", data_dir, tmp_path / "one", eval_settings=())
+    four, one = _losses(tmp_path / "four"), _losses(tmp_path / "one")
+    assert [s for s, _ in four] == [s for s, _ in one] == list(range(1, 7))
+    np.testing.assert_allclose([loss for _, loss in four], [loss for _, loss in one], rtol=1e-5)
+    restored, reference = bc.load(tmp_path / "four")[1], bc.load(tmp_path / "one")[1]
+    assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves(restored))
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(reference)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)  # atol: a tenth of an Adam step (above)
 
 
 def test_resume_drops_a_torn_metrics_line_and_a_killed_save(tmp_path):

@@ -18,6 +18,8 @@ from pathlib import Path
 import jax
 import orbax.checkpoint as ocp
 
+from vital_jax import parallel
+
 
 class Checkpointer:
     """Saves and restores an agent state under RUN/checkpoints (synchronously: the state's buffers are
@@ -47,12 +49,15 @@ class Checkpointer:
 
     def restore(self, templates: dict, step: int | None = None) -> dict:
         """The named pytrees saved at `step` (default: the latest), shaped like `templates` (arrays or
-        jax.ShapeDtypeStruct leaves); any subset of the saved names."""
+        jax.ShapeDtypeStruct leaves); any subset of the saved names. Restored replicated over this process's
+        devices, so a checkpoint written on N devices restores on one and the other way round."""
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"{self.manager.directory}: no checkpoint to restore")
+        replicated = parallel.replicated()  # on this process's mesh, whatever devices wrote it
         args = ocp.args.Composite(**{
-            name: ocp.args.StandardRestore(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), tree))
+            name: ocp.args.StandardRestore(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype,
+                                                                                      sharding=replicated), tree))
             for name, tree in templates.items()})
         restored = self.manager.restore(step, args=args)
         return {name: restored[name] for name in templates}

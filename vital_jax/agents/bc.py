@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from vital_jax import spaces
+from vital_jax import parallel, spaces
 from vital_jax.augment import AugmentConfig, augment
 from vital_jax.config import check_fields, from_dict
 from vital_jax.data import DatasetArrays, Normaliser, sample_batch
@@ -181,7 +181,7 @@ update = jax.jit(_update, static_argnums=0, donate_argnums=1)
 
 def _train_step(config: BCConfig, state: BCState, arrays: DatasetArrays) -> tuple[BCState, dict]:
     rng, k_sample = jax.random.split(state.rng)
-    batch = sample_batch(k_sample, arrays, config.batch_size)
+    batch = parallel.shard_batch(sample_batch(k_sample, arrays, config.batch_size))  # split over the mesh
     return _update(config, state.replace(rng=rng), batch)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vital_jax import config as config_io
+from vital_jax import parallel
 from vital_jax.agents import bc
 from vital_jax.data import load_dataset, read_metadata
 from vital_jax.envs import EnvConfig, env_preset
@@ -71,7 +72,8 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
         start_run(directory, record, ("task", "bc", "data"), data_dir / "stats.json")
     data = load_dataset(data_dir, chunk=config.model.chunk, history=config.model.history,
                         image_size=config.model.image_size)
-    arrays = jax.device_put(data.arrays)
+    parallel.check_divisible("batch_size", config.batch_size)
+    arrays = parallel.replicate(data.arrays)
     checkpointers = {seed: Checkpointer(directory) for seed, directory in runs.items()}
     # A kill between the seeds' saves leaves some a checkpoint ahead of the others: all resume from the step
     # they share (a run keeps its last two checkpoints), and the ones ahead drop what they will redo.
@@ -82,12 +84,12 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
         checkpointer.drop_after(start_step)
         states.append(checkpointer.restore({"state": state}, start_step)["state"] if start_step else state)
         truncate_metrics(runs[seed] / "metrics.jsonl", "step", start_step)
-    log.info("%s %s preset: %.2fM parameters x %d seeds, %d steps of data%s", config.method, config.preset,
-             param_count(states[0].params) / 1e6, len(runs), data.num_steps,
-             f"; resumed from step {start_step}" if start_step else "")
+    log.info("%s %s preset: %.2fM parameters x %d seeds, %d steps of data, batch split over %d devices%s",
+             config.method, config.preset, param_count(states[0].params) / 1e6, len(runs), data.num_steps,
+             parallel.mesh().size, f"; resumed from step {start_step}" if start_step else "")
     # The seeds in groups of seed_batch, each group's states stacked and stepped by one call of the vmapped
     # step (groups of one size share one executable); `where[i]`: seed i's group and place in it.
-    groups = [bc.stack_states(states[i:i + seed_batch]) for i in range(0, len(states), seed_batch)]
+    groups = [parallel.replicate(bc.stack_states(states[i:i + seed_batch])) for i in range(0, len(states), seed_batch)]
     where = [divmod(i, seed_batch) for i in range(len(states))]
 
     def seed_state(i: int) -> bc.BCState:
@@ -121,7 +123,7 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
                 bar.set_postfix(loss=f"{float(np.mean(losses)):.4f}", samples_per_s=f"{rate * len(runs):.0f}")
             if config.eval_every and (done % config.eval_every == 0 or done == config.iterations):
                 for i, seed in enumerate(runs):
-                    state = seed_state(i)
+                    state = jax.device_get(seed_state(i))  # host copies: the evaluation runs on one device
                     for setting, env in envs.items():
                         result = evaluate(env, act, init_policy, config.eval_episodes, seed=EVAL_SEED_OFFSET + seed,
                                           params=(state.params, state.normaliser))
