@@ -118,8 +118,9 @@ def test_killed_run_resumes_with_the_same_losses(data_dir, tmp_path):
 
 def test_seeds_trained_in_one_program_equal_each_seed_trained_alone(data_dir, tmp_path):
     """Seeds 0 and 1 trained together, vmapped (seed_batch 2, the GPU path), killed after 4 of 6 updates and
-    resumed: each seed's run equals that seed trained alone by a plain loop over `bc.train_step` (not
-    train_bc), within float tolerance: its own initial draw, batches, augmentation and dropout."""
+    resumed: each seed's run equals that seed trained alone by a plain loop over the step (not train_bc; a
+    group of one seed is the plain program, compiled by the suite's other runs), within float tolerance:
+    its own initial draw, batches, augmentation and dropout."""
     config = tiny("visk")
     runs = tmp_path / "seeds"
     train_bc(config, "pick", data_dir, runs, eval_settings=(), stop_after=4, seeds=(0, 1), seed_batch=2)
@@ -127,11 +128,12 @@ def test_seeds_trained_in_one_program_equal_each_seed_trained_alone(data_dir, tm
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
     arrays = jax.device_put(data.arrays)
     for index, seed in enumerate((0, 1)):
-        state = bc.init(jax.random.PRNGKey(seed), config, data.normaliser())
+        state = bc.stack_states([bc.init(jax.random.PRNGKey(seed), config, data.normaliser())])
         alone = []
         for _ in range(config.iterations):
-            state, metrics = bc.train_step(config, state, arrays)
-            alone.append(float(metrics["loss"]))
+            state, metrics = bc.train_step_seeds(config, state, arrays)
+            alone.append(float(metrics["loss"][0]))
+        state = bc.unstack_state(state, 0)
         together = _losses(runs / f"seed{seed}")
         assert [s for s, _ in together] == list(range(1, 7))
         np.testing.assert_allclose([loss for _, loss in together], alone, rtol=1e-4)
