@@ -197,7 +197,8 @@ def train_step_seeds(config: BCConfig, states: BCState, arrays: DatasetArrays) -
     parameters, optimiser state and rng, so its own batches, augmentation and dropout), the dataset shared.
     Vmapped seeds turn every convolution into a grouped one (the seeds' kernels side by side), which XLA runs
     far below a plain convolution's speed on a CPU; there, groups of one seed (`train_bc`'s seed_batch 1) are
-    fastest, on a GPU all seeds at once (README, "Throughput"). A group of one steps the plain program."""
+    fastest, on a GPU all seeds at once (README, "Behaviour cloning", seeds in one process). A group of one
+    steps the plain program."""
     if jax.tree.leaves(states)[0].shape[0] == 1:
         state, metrics = _train_step(config, unstack_state(states, 0), arrays)
         return stack_states([state]), jax.tree.map(lambda m: m[None], metrics)
