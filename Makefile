@@ -4,15 +4,26 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install train baselines ablation chaos test bench blind-push show clean
+.PHONY: install lock train baselines ablation chaos test bench blind-push show clean
 
-.venv/installed: pyproject.toml
+# The exact versions of constraints.txt (the lock: what CI and every target here install and test); pyproject.toml
+# states the compatible ranges a user's own environment may resolve instead.
+.venv/installed: pyproject.toml constraints.txt
 	python3 -m venv .venv
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[test]"
+	$(PY) -m pip install -q -c constraints.txt pip setuptools
+	$(PY) -m pip install -q -c constraints.txt -e ".[test]"
 	touch .venv/installed
 
 install: .venv/installed
+
+# Re-resolves the lock from pyproject.toml's ranges in a scratch environment (then run `make test`).
+lock:
+	rm -rf .venv-lock && python3 -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q --upgrade pip setuptools
+	.venv-lock/bin/python -m pip install -q -e ".[test]"
+	echo "# The tested environment: exact versions of everything make installs (regenerate: make lock)" > constraints.txt
+	.venv-lock/bin/python -m pip freeze --all --exclude-editable | grep -v "^vital" >> constraints.txt
+	rm -rf .venv-lock
 
 # The main job: demonstrations -> ViTaL-BC -> residual RL (ViTaL) and RLPD -> evaluation -> report.
 # Every stage resumes: finished stages are skipped (their outputs exist), training resumes from checkpoints.

@@ -21,7 +21,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets"
+# `vital_jax/assets` is the checkout's top-level `assets/` (a link), so an installed package carries its MJCF.
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
 
 
 class Semantic(enum.IntEnum):
