@@ -37,7 +37,7 @@ import numpy as np
 
 from common import MATMUL_SIZE, matmul_gflops, timed
 
-from vital_jax.envs import TASKS, Batched, env_preset, make_env
+from vital_jax.envs import TASKS, Batched, env_preset, registry
 
 DOWN = 0.002  # m per control step (12 mm/s at 6 Hz): over 50 steps the plug reaches the hub and touches it
 NATIVE_BATCH, NATIVE_THREADS = 64, 2
@@ -140,7 +140,7 @@ def main():
             for res in [0, *args.resolutions]:  # 0: physics only, built at the smallest resolution
                 config = dataclasses.replace(env_preset("cpu"), impl=impl, image_size=res or min(args.resolutions),
                                              control_hz=args.control_hz)
-                env = make_env(args.task, config, batch)
+                env = registry.load(args.task, config, batch)
                 state, record = bench_mjx(env, args.steps, render=res > 0)
                 add(record, env.substeps)
                 if not any(r["backend"] == "mujoco_c" for r in records):

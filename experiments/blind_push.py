@@ -37,7 +37,7 @@ from common import setup_logging
 from vital_jax import spaces
 from vital_jax.config import to_dict
 from vital_jax.data import write_json
-from vital_jax.envs import Batched, env_preset, make_env
+from vital_jax.envs import Batched, env_preset, registry
 
 log = logging.getLogger("blind_push")
 CONTROL_HZ, IMAGE_SIZE = 30.0, 32
@@ -126,7 +126,7 @@ def measure(task: str, offsets_mm, directions_deg=DIRECTIONS, config=None, push_
     lowest height relative to the entrance, negative inside), diverged."""
     config = config or push_config()
     cells, offsets_xy = grid(offsets_mm, directions_deg)
-    env = Batched(make_env(task, config, len(cells)))
+    env = Batched(registry.load(task, config, len(cells)))
     align_scan, push = make_scans(env, offsets_xy)
     start = time.perf_counter()
     state = jax.jit(env.reset)(jnp.tile(jax.random.PRNGKey(seed), (len(cells), 1)))

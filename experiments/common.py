@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vital_jax.envs import Batched, env_preset, episode_steps, experts, make_env  # noqa: E402
+from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry# noqa: E402
 
 EXPERT_HZ = 30.0
 MATMUL_SIZE, MATMUL_REPEATS = 2048, 3
@@ -32,7 +32,7 @@ def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None =
     config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ)
     if image_size is not None:
         config = dataclasses.replace(config, image_size=image_size)
-    env = make_env(task, config, num_worlds, setting, background)
+    env = registry.load(task, config, num_worlds, setting, background)
     return Batched(env), experts.make_expert(env), episode_steps(env)
 
 

@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vital_jax.data import write_json  # noqa: E402
-from vital_jax.envs import SETTINGS, TASKS, Batched, env_preset, experts, make_env  # noqa: E402
+from vital_jax.envs import SETTINGS, TASKS, Batched, env_preset, experts, registry# noqa: E402
 from vital_jax.envs.rollout import jit_rollout, split_episodes  # noqa: E402
 from vital_jax.envs.tactile import CHIP_NAMES  # noqa: E402
 from vital_jax.envs.world import Semantic  # noqa: E402
@@ -68,7 +68,7 @@ def settings_sheet(task: str, preset: str, seed: int, worlds: int, path: Path) -
     config = dataclasses.replace(env_preset(preset), third_person_size=128)
     rows = []
     for setting in SETTINGS:
-        env = Batched(make_env(task, config, worlds, setting))
+        env = Batched(registry.load(task, config, worlds, setting))
         state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed), worlds))
         tiles = []
         for world in range(worlds):

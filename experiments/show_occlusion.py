@@ -27,7 +27,7 @@ import numpy as np
 from show import frame_picture
 
 from vital_jax.data import write_json
-from vital_jax.envs import Batched, env_preset, make_env
+from vital_jax.envs import Batched, env_preset, registry
 
 
 def placed(env, state, height: float, offset: float):
@@ -68,7 +68,7 @@ def main():
     log = setup_logging()
     rows, record = [], {"heights_m": args.heights, "offset_m": args.offset, "preset": args.preset, "tasks": {}}
     for task in args.tasks:
-        env = Batched(make_env(task, dataclasses.replace(env_preset(args.preset), render_depth=True), 1))
+        env = Batched(registry.load(task, dataclasses.replace(env_preset(args.preset), render_depth=True), 1))
         state = env.reset(jax.random.split(jax.random.key(args.seed), 1))
         frames, counts = [], []
         for height in args.heights:

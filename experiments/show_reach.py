@@ -24,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from vital_jax.data import write_json  # noqa: E402
-from vital_jax.envs import TASKS, env_preset, experts, make_env  # noqa: E402
+from vital_jax.envs import TASKS, env_preset, experts, registry# noqa: E402
 from vital_jax.reach import project  # noqa: E402
 from vital_jax.reach.execute import LOCALISERS, evaluate_reach  # noqa: E402
 
@@ -110,7 +110,7 @@ def main() -> None:
                "learned": {"learned_dir": args.localiser},
                "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url,
                              "molmo_trust_remote_code": args.molmo_trust_remote_code}}[args.reach]
-    expert = experts.make_expert(make_env(args.task, config))
+    expert = experts.make_expert(registry.load(args.task, config))
     result = evaluate_reach(args.task, expert, experts.init, setting=args.setting, localiser=args.reach,
                             episodes=args.worlds * args.groups, num_worlds=args.worlds, seed=args.seed, config=config,
                             **options)

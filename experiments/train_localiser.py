@@ -30,7 +30,7 @@ import numpy as np
 
 from vital_jax import config as config_io
 from vital_jax.data import write_json
-from vital_jax.envs import TASKS, Batched, env_preset, make_env
+from vital_jax.envs import TASKS, Batched, env_preset, registry
 from vital_jax.envs.core import VisuotactileEnv
 from vital_jax.envs.tasks import make_task
 from vital_jax.models import param_count
@@ -61,7 +61,7 @@ def render(task: str, config: learned.TrainConfig, log) -> tuple[dict, dict, Bat
         parts.append(execute.render_scenes(env, k_render, -(-per_start // worlds)))
         log.info("rendered %d %s scenes", len(parts[-1]["pixel"]), setting.name)
     scenes = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
-    far_env = Batched(make_env(task, env_config, min(RENDER_WORLDS, FAR_SCENES), "far"))
+    far_env = Batched(registry.load(task, env_config, min(RENDER_WORLDS, FAR_SCENES), "far"))
     far = execute.render_scenes(far_env, jax.random.fold_in(key, 1), -(-FAR_SCENES // far_env.num_worlds))
     return {name: value[: 2 * per_start] for name, value in scenes.items()}, far, far_env
 

@@ -12,7 +12,7 @@ import tempfile
 import jax
 import pytest
 
-from vital_jax.envs import AutoReset, Batched, EpisodeLimit, env_preset, experts, make_env
+from vital_jax.envs import AutoReset, Batched, EpisodeLimit, env_preset, experts, registry
 from vital_jax.envs.rollout import jit_rollout, split_episodes
 
 # The suite compiles the same program many times over: in new jit wrappers (a config that differs only in
@@ -44,7 +44,7 @@ class CompiledEnv:
 
 def _compiled(task: str, episode_length: int) -> CompiledEnv:
     config = dataclasses.replace(env_preset("cpu"), image_size=TEST_IMAGE)
-    env = make_env(task, config, TEST_WORLDS)
+    env = registry.load(task, config, TEST_WORLDS)
     batched = AutoReset(Batched(EpisodeLimit(env, episode_length)))
     return CompiledEnv(env, batched, jax.jit(batched.reset), jax.jit(batched.step))
 
@@ -65,7 +65,7 @@ class ExpertRun:
 @functools.cache
 def _expert_run(task: str) -> ExpertRun:
     config = dataclasses.replace(env_preset("cpu"), image_size=TEST_IMAGE, control_hz=EXPERT_HZ)
-    env = make_env(task, config, EXPERT_WORLDS)
+    env = registry.load(task, config, EXPERT_WORLDS)
     key = jax.random.PRNGKey(EXPERT_KEY)
     out = jit_rollout(Batched(env), experts.make_expert(env), experts.init, key,
                       int(EXPERT_SECONDS[task] * EXPERT_HZ))

@@ -18,7 +18,7 @@ from conftest import EXPERT_HZ, EXPERT_WORLDS
 from vital_jax.data import (DatasetError, DatasetWriter, Normaliser, compose_actions, iter_episodes, load_dataset,
                             read_metadata, sample_batch, subsample_dataset)
 from vital_jax.data.sim import episode_from_rollout, sim_metadata
-from vital_jax.envs import Batched, make_env
+from vital_jax.envs import Batched, registry
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE, TACTILE = 8, 15
@@ -294,7 +294,7 @@ def test_subsampled_demo_replays_within_1mm(expert_runs, tmp_path):
     episodes = list(iter_episodes(tmp_path / "six"))
     assert read_metadata(tmp_path / "six")["control_hz"] == 6.0
 
-    env = make_env("usb", dataclasses.replace(run.env.config, control_hz=6.0), EXPERT_WORLDS)
+    env = registry.load("usb", dataclasses.replace(run.env.config, control_hz=6.0), EXPERT_WORLDS)
     batched = Batched(env)
     keys = jax.random.split(jax.random.split(run.key)[0], EXPERT_WORLDS)  # the rollout's reset keys
     steps = max(len(e["actions"]) for e in episodes)

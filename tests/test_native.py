@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from vital_jax import spaces
-from vital_jax.envs import Batched, env_preset, make_env
+from vital_jax.envs import Batched, env_preset, registry
 
 HZ, SIZE = 30.0, 16
 RIM = 0.0009  # m off the hole's axis: more than usb's 0.4 mm clearance, so the plug lands on the rim
@@ -23,7 +23,7 @@ def _run(impl: str):
     """Tool-point trajectory (steps, worlds, 3) and per-step success of the script on `impl`; world 0 is off
     along the hole's x, world 1 along its y."""
     config = dataclasses.replace(env_preset("cpu"), impl=impl, image_size=SIZE, control_hz=HZ)
-    env = Batched(make_env("usb", config, 2))
+    env = Batched(registry.load("usb", config, 2))
     limit = jnp.asarray(spaces.step_limits(config.max_speed, config.max_yaw_speed, HZ), jnp.float32)
     directions = jnp.array([[1.0, 0.0], [0.0, 1.0]])
 

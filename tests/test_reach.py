@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import TEST_IMAGE
-from vital_jax.envs import Batched, env_preset, make_env
+from vital_jax.envs import Batched, env_preset, registry
 from vital_jax.reach import (TARGET_PROMPTS, Detection, Localiser, LocaliserError, MolmoHTTPLocaliser, MolmoLocaliser,
                              MolmoParseError, NotFound, OracleLocaliser, deproject, depth_at, detection_from_molmo,
                              parse_molmo_points, project, undistort)
@@ -187,7 +187,7 @@ THIRD_PERSON = 64
 def third_person():
     """Two USB worlds at two of the spatial setting's positions, their 64 px third-person RGB-D views."""
     config = dataclasses.replace(env_preset("cpu"), image_size=TEST_IMAGE, third_person_size=THIRD_PERSON)
-    env = make_env("usb", config, 2, setting="spatial")
+    env = registry.load("usb", config, 2, setting="spatial")
     state = jax.jit(Batched(env).reset)(jax.random.split(jax.random.PRNGKey(0), 2))
     return env, jax.device_get(state)
 

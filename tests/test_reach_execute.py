@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import TEST_IMAGE, TEST_WORLDS
-from vital_jax.envs import Batched, env_preset, experts, make_env
+from vital_jax.envs import Batched, env_preset, experts, registry
 from vital_jax.reach import TARGET_PROMPTS, Detection, NotFound, depth_at
 from vital_jax.reach import execute, learned
 
@@ -31,7 +31,7 @@ def reached():
     # 1.2 mm lead of the cpu preset caps the hand near 10 cm/s; this quick reach at 20 cm/s needs a 3 mm lead.
     config = dataclasses.replace(env_preset("cpu"), image_size=TEST_IMAGE, third_person_size=THIRD_PERSON,
                                  control_hz=30.0, max_speed=MAX_SPEED, max_lead=0.003)
-    env = Batched(make_env("usb", config, TEST_WORLDS, "far"))
+    env = Batched(registry.load("usb", config, TEST_WORLDS, "far"))
     localiser_for, _ = execute.localiser_factory("oracle", "usb")
     result = execute.reach_then_execute(env, localiser_for, experts.make_expert(env), experts.init,
                                         jax.random.PRNGKey(3), local_steps=LOCAL_STEPS, reach_seconds=REACH_SECONDS)

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from vital_jax.envs import TASKS, Batched, env_preset, make_env
+from vital_jax.envs import TASKS, Batched, env_preset, registry
 from vital_jax.envs.core import HAND_JOINTS, State
 from vital_jax.envs.tasks import make_task
 from vital_jax.envs.world import build_model, fixture_bodies
@@ -26,7 +26,7 @@ CONFIG = dataclasses.replace(env_preset("cpu"), image_size=32)
 
 @pytest.mark.parametrize("task", TASKS)
 def test_reset_and_step_under_jit_and_vmap(task):
-    env = make_env(task, CONFIG, WORLDS)
+    env = registry.load(task, CONFIG, WORLDS)
     batched = Batched(env)
     state = jax.jit(batched.reset)(jax.random.split(jax.random.PRNGKey(0), WORLDS))
     action = jnp.zeros((WORLDS, env.action_size)).at[:, 2].set(-0.005)
@@ -121,7 +121,7 @@ def _holds(env, d, tool_vel=np.zeros(3)):
 
 @pytest.fixture(scope="module")
 def envs():
-    return {task: make_env(task, CONFIG, 1) for task in TASKS}
+    return {task: registry.load(task, CONFIG, 1) for task in TASKS}
 
 
 @pytest.mark.parametrize("task", ["usb", "plug", "key"])

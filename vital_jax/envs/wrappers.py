@@ -1,6 +1,6 @@
 """Wrappers, each doing one thing: episode length, batching over worlds, auto-reset.
 
-Compose them as `AutoReset(Batched(EpisodeLimit(env, length)))` — `make_batched_env` does exactly that.
+Compose them as `AutoReset(Batched(EpisodeLimit(env, length)))` — `registry.load_batched` does exactly that.
 """
 
 from __future__ import annotations

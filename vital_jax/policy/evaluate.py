@@ -7,14 +7,14 @@ import dataclasses
 import jax
 
 from vital_jax import config as config_io
-from vital_jax.envs import Batched, EnvConfig, episode_steps, make_env
+from vital_jax.envs import Batched, EnvConfig, episode_steps, registry
 from vital_jax.envs.rollout import jit_rollout, split_episodes
 from vital_jax.policy.load import LoadedPolicy
 
 
 def eval_env(task: str, setting: str, config: EnvConfig, num_worlds: int) -> Batched:
     """The batched env of `task` in `setting` under `config` (a run's recorded EnvConfig)."""
-    return Batched(make_env(task, config, num_worlds, setting))
+    return Batched(registry.load(task, config, num_worlds, setting))
 
 
 def policy_env_config(policy: LoadedPolicy, **changes) -> EnvConfig:

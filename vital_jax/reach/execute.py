@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 
 from vital_jax import spaces
-from vital_jax.envs import Batched, EnvConfig, env_preset, get_setting, make_env
+from vital_jax.envs import Batched, EnvConfig, env_preset, get_setting, registry
 from vital_jax.envs.core import VisuotactileEnv
 from vital_jax.envs.rollout import rollout
 from vital_jax.envs.settings import Setting
@@ -342,7 +342,7 @@ def evaluate_reach(task: str, act, init_policy, params=None, *, setting: str = "
     localiser_for, image_size = localiser_factory(localiser, task, seed=seed, **localiser_options)
     config = config or env_preset("cpu")
     size = image_size or config.third_person_size or LocaliserConfig().image_size
-    env = Batched(make_env(task, dataclasses.replace(config, third_person_size=size), num_worlds, setting))
+    env = Batched(registry.load(task, dataclasses.replace(config, third_person_size=size), num_worlds, setting))
     rng = jax.random.PRNGKey(seed)
     groups = []
     while sum(len(g["success"]) for g in groups) < episodes:

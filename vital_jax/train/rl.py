@@ -23,7 +23,7 @@ from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
 from vital_jax.data import load_dataset
 from vital_jax.data.replay import replay_cut
-from vital_jax.envs import AutoReset, Batched, EnvConfig, EpisodeLimit, episode_steps, make_env
+from vital_jax.envs import AutoReset, Batched, EnvConfig, EpisodeLimit, episode_steps, registry
 from vital_jax.models import param_count
 from vital_jax.policy.residual import make_frozen
 from vital_jax.runs import Checkpointer, relative_path, resolve_path, start_run, truncate_metrics
@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 @functools.cache  # one env per configuration: a resumed or repeated run in the process reuses its compiled iteration
 def rl_env(task: str, config: EnvConfig, num_worlds: int, setting: str = "in_domain") -> AutoReset:
     """The online worlds: `num_worlds` auto-resetting worlds of `task`, episodes of the task's length."""
-    env = make_env(task, config, num_worlds, setting)
+    env = registry.load(task, config, num_worlds, setting)
     return AutoReset(Batched(EpisodeLimit(env, episode_steps(env))))
 
 
