@@ -226,3 +226,14 @@ def test_card_stripe_faces_the_head_at_yaw_zero(envs):
     assert stripe_side[1] * head_side[1] > 0 and abs(head_side[1]) > abs(head_side[0])
     assert float(env.task.stripe_facing(m, d)) > 0.99
     assert float(env.task.stripe_facing(m, _placed(env, (0.0, 0.0, 0.0), yaw=np.pi))) < -0.99
+
+
+def test_the_registry_names_every_task_and_refuses_an_unknown_one():
+    assert registry.names() == TASKS == ("usb", "plug", "key", "card", "pick")
+    backends = {name: registry.default_config(name).impl for name in registry.names()}
+    assert backends == {"usb": "native", "plug": "native", "key": "native", "card": "warp", "pick": "native"}
+    assert registry.default_config("usb", "paper") == dataclasses.replace(env_preset("paper"), impl="warp")
+    with pytest.raises(ValueError, match="unknown task 'peg'.*usb, plug"):
+        registry.default_config("peg")
+    with pytest.raises(ValueError, match="unknown task 'peg'"):
+        registry.load("peg")
