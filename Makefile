@@ -60,14 +60,14 @@ $(RUN)/rlpd/done: $(RUN)/bc/done
 	touch $@
 
 $(RUN)/eval/vital_bc_%.json: $(RUN)/bc/done
-	$(PY) experiments/eval.py --checkpoint $(RUN)/bc --setting $* --episodes $(EVAL_EPISODES) --json $@
+	$(PY) experiments/eval.py --run $(RUN)/bc --setting $* --episodes $(EVAL_EPISODES) --json $@
 
 $(RUN)/eval/vital_%.json: $(RUN)/rl/done
-	$(PY) experiments/eval.py --checkpoint $(RUN)/rl --setting $* --episodes $(EVAL_EPISODES) --json $@ \
+	$(PY) experiments/eval.py --run $(RUN)/rl --setting $* --episodes $(EVAL_EPISODES) --json $@ \
 	    $(if $(filter in_domain,$*),--video $(RUN)/video)
 
 $(RUN)/eval/rlpd_%.json: $(RUN)/rlpd/done
-	$(PY) experiments/eval.py --checkpoint $(RUN)/rlpd --setting $* --episodes $(EVAL_EPISODES) --json $@
+	$(PY) experiments/eval.py --run $(RUN)/rlpd --setting $* --episodes $(EVAL_EPISODES) --json $@
 
 # The paper's BC baselines beside ViTaL-BC (issue table 1): BAKU (vision only) and ViSk (vision + touch), trained
 # on the same demonstrations and evaluated in the same settings; `make baselines` adds them to the report.
@@ -79,7 +79,7 @@ $(RUN)/$(1)/done: $(RUN)/demos/metadata.json
 	touch $$@
 
 $(RUN)/eval/$(1)_%.json: $(RUN)/$(1)/done
-	$(PY) experiments/eval.py --checkpoint $(RUN)/$(1) --setting $$* --episodes $(EVAL_EPISODES) --json $$@
+	$(PY) experiments/eval.py --run $(RUN)/$(1) --setting $$* --episodes $(EVAL_EPISODES) --json $$@
 endef
 $(foreach method,$(BASELINES),$(eval $(call baseline_rules,$(method))))
 BASELINE_EVALS := $(foreach m,$(BASELINES),$(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/$(m)_$(s).json))
@@ -95,7 +95,7 @@ $(RUN)/rl_visual/done: $(RUN)/baku/done
 	touch $@
 
 $(RUN)/eval/visual_residual_%.json: $(RUN)/rl_visual/done
-	$(PY) experiments/eval.py --checkpoint $(RUN)/rl_visual --setting $* --episodes $(EVAL_EPISODES) --json $@
+	$(PY) experiments/eval.py --run $(RUN)/rl_visual --setting $* --episodes $(EVAL_EPISODES) --json $@
 
 ABLATION_EVALS := $(foreach m,baku visk vital_bc vital visual_residual,$(RUN)/eval/$(m)_in_domain.json)
 

@@ -1,7 +1,7 @@
 """Evaluates a trained policy in the simulator: vectorised closed-loop episodes in the EnvConfig the run
 records (its training data's rate: 6 Hz for the pipeline's policies).
 
-  python experiments/eval.py --checkpoint runs/usb/bc|runs/usb/rl --setting in_domain --episodes 50 --json FILE
+  python experiments/eval.py --run runs/usb/bc|runs/usb/rl --setting in_domain --episodes 50 --json FILE
       [--worlds 25] [--seed 1000] [--no-ensemble] [--video DIR]
 
 The JSON holds task, method, setting, episodes, successes, success_rate (and the episode lengths).
@@ -10,7 +10,7 @@ The JSON holds task, method, setting, episodes, successes, success_rate (and the
 With --reach oracle|learned|molmo the episodes are reach-then-execute (`vital_jax.reach.execute`): localise the
 target in the third-person view, deproject, move to a start sampled above it, run the policy; the JSON adds
 the localiser and the localisation and reach errors in mm. Use it with --setting far.
-  python experiments/eval.py --checkpoint runs/usb/rl --setting far --reach learned --localiser runs/usb/localiser
+  python experiments/eval.py --run runs/usb/rl --setting far --reach learned --localiser runs/usb/localiser
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from vital_jax.reach.execute import evaluate_reach
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, required=True,
+    parser.add_argument("--run", type=Path, required=True,
                         help="a run directory (train_bc.py or train_rl.py --out)")
     parser.add_argument("--setting", default="in_domain", choices=tuple(SETTINGS))
     parser.add_argument("--episodes", type=int, default=50)
@@ -57,7 +57,7 @@ def main() -> None:
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     log = setup_logging()
-    policy = load_policy(args.checkpoint, ensemble=False if args.no_ensemble else None)
+    policy = load_policy(args.run, ensemble=False if args.no_ensemble else None)
     if args.reach:
         options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
                    "learned": {"learned_dir": args.localiser},
@@ -70,7 +70,7 @@ def main() -> None:
                                 **{k: v for k, v in options.items() if v is not None})
         result.pop("groups")
         summary = {**result, "method": policy.method, "preset": policy.preset,
-                   "checkpoint": str(args.checkpoint)}
+                   "checkpoint": str(args.run)}
         log.info("%s %s %s, %s localiser: %d/%d successes, localisation error median %.1f mm", policy.task,
                  policy.method, args.setting, args.reach, result["successes"], result["episodes"],
                  result["localisation_error_mm"]["median"])
@@ -82,7 +82,7 @@ def main() -> None:
     summary = {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": args.setting,
                "episodes": result["episodes"], "successes": result["successes"],
                "success_rate": result["success_rate"], "ensemble": policy.bc_config.ensemble and not args.no_ensemble,
-               "lengths": result["lengths"], "checkpoint": str(args.checkpoint)}
+               "lengths": result["lengths"], "checkpoint": str(args.run)}
     log.info("%s %s %s: %d/%d successes", policy.task, policy.method, args.setting, result["successes"],
              result["episodes"])
     if args.json:

@@ -1,6 +1,6 @@
 """Exports a trained BC or RL run as a self-contained policy directory for the robot computer.
 
-  python experiments/export.py --checkpoint runs/usb/bc --out exports/usb
+  python experiments/export.py --run runs/usb/bc --out exports/usb
 
 Writes OUT/policy.json (config, observation and action specs with limits, normalisation, chunk, ensembling)
 OUT/base_params.npz and, for an RL run, OUT/residual_params.npz (named arrays, no pickle); load it with `vital_jax.deploy.Policy.load(OUT)`.
@@ -18,11 +18,11 @@ from vital_jax.deploy.export import export_run
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, required=True, help="a BC or RL run directory (train_bc.py / train_rl.py --out)")
+    parser.add_argument("--run", type=Path, required=True, help="a BC or RL run directory (train_bc.py / train_rl.py --out)")
     parser.add_argument("--out", type=Path, required=True, help="the policy directory to write")
     args = parser.parse_args()
     log = setup_logging()
-    path = export_run(args.checkpoint, args.out)
+    path = export_run(args.run, args.out)
     log.info("wrote %s", path.parent)
 
 

@@ -1,6 +1,6 @@
 """How well a BC run predicts the demonstrator's next action, on its training data and on held-out data.
 
-  python experiments/heldout_bc.py --checkpoint runs/usb/bc --data runs/usb/demos DIR_HELD_OUT [--json FILE]
+  python experiments/heldout_bc.py --run runs/usb/bc --data runs/usb/demos DIR_HELD_OUT [--json FILE]
 
 For each dataset: the RMS error of the first action of every predicted chunk against the demonstrated one,
 per action dimension in the data's units, and R^2 = 1 - error^2 / variance of the labels. A policy that
@@ -44,12 +44,12 @@ def score(config: bc.BCConfig, predict, path: Path) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, required=True, help="a train_bc.py run directory")
+    parser.add_argument("--run", type=Path, required=True, help="a train_bc.py run directory")
     parser.add_argument("--data", type=Path, nargs="+", required=True, help="6 Hz dataset directories")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     log = setup_logging()
-    config, params, normaliser, _ = bc.load(args.checkpoint)
+    config, params, normaliser, _ = bc.load(args.run)
     predict = jax.jit(functools.partial(bc.predict_chunks, config, params, normaliser))
     records = []
     for path in args.data:
@@ -59,7 +59,7 @@ def main() -> None:
                                                  zip(record["names"], record["r2"], record["rms_error"])),
                  path, record["steps"])
     if args.json:
-        write_json(args.json, {"checkpoint": str(args.checkpoint), "method": config.method, "results": records})
+        write_json(args.json, {"checkpoint": str(args.run), "method": config.method, "results": records})
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Where an insertion fails: how far from the hole the tool first touches, how far it then searches, how hard
 it presses — for a trained policy and for the demonstrations it was cloned from.
 
-  python experiments/landing.py --checkpoint runs/usb/bc [--data runs/usb/demos] [--episodes 16] [--json FILE]
+  python experiments/landing.py --run runs/usb/bc [--data runs/usb/demos] [--episodes 16] [--json FILE]
       [--ensemble-m off 0.01 -1]
 
 Per episode: `lateral_at_touch_mm`, the tool point's distance from the hole's axis at the first observation
@@ -51,7 +51,7 @@ def summary(records: list[dict]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, required=True, help="a BC or RL run directory")
+    parser.add_argument("--run", type=Path, required=True, help="a BC or RL run directory")
     parser.add_argument("--data", type=Path, default=None, help="its 6 Hz demonstrations, for comparison")
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--seed", type=int, default=1000, help="evaluation starts (collect.py's demos use 0)")
@@ -62,7 +62,7 @@ def main() -> None:
                         help="evaluate with the skin's noise and drift off (what its noise costs the policy)")
     args = parser.parse_args()
     log = setup_logging()
-    policy = load_policy(args.checkpoint)
+    policy = load_policy(args.run)
     rules = {"config": (policy.act, policy.init, policy.params)}
     if args.ensemble_m is not None:
         if policy.rl_config is not None:
@@ -78,7 +78,7 @@ def main() -> None:
         env_config = dataclasses.replace(env_config, tactile=dataclasses.replace(env_config.tactile, noise_std=0.0,
                                                                                  drift_std=0.0))
     env = eval_env(policy.task, "in_domain", env_config, args.episodes)
-    out = {"checkpoint": str(args.checkpoint), "seed": args.seed, "noiseless_skin": args.noiseless_skin}
+    out = {"checkpoint": str(args.run), "seed": args.seed, "noiseless_skin": args.noiseless_skin}
     for rule, (act, init, params) in rules.items():
         result = evaluate(env, act, init, args.episodes, args.seed, params=params, keep=("tactile", "touch"))
         name = "policy" if rule == "config" else f"policy_ensemble_{rule}"

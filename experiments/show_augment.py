@@ -1,7 +1,7 @@
 """Pictures of the training augmentation: for a few frames of a dataset, the wrist image, its relevance mask
 and eight augmented versions (semantic background, random shift, colour jitter), one PNG per dataset.
 
-  python experiments/show_augment.py --dataset runs/usb/demos --out runs/usb/augment [--dataset DIR ...]
+  python experiments/show_augment.py --data runs/usb/demos --out runs/usb/augment [--data DIR ...]
       [--rows 3] [--seed 0] [--no-semantic] [--scale N]
 
 The frames are spread evenly over the dataset's steps. Writes OUT/augment_<task>.png per dataset (the
@@ -59,7 +59,7 @@ def grid_picture(frames: np.ndarray, relevance: np.ndarray, augmented: np.ndarra
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset", type=Path, action="append", required=True, help="a dataset directory")
+    parser.add_argument("--data", type=Path, action="append", required=True, help="a dataset directory")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--rows", type=int, default=3, help="frames per picture")
     parser.add_argument("--seed", type=int, default=0)
@@ -71,10 +71,10 @@ def main() -> None:
     config = AugmentConfig(semantic=not args.no_semantic)
     run = jax.jit(functools.partial(augment, config=config))
     args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "config.json", {"datasets": [str(d) for d in args.dataset], "rows": args.rows,
+    write_json(args.out / "config.json", {"datasets": [str(d) for d in args.data], "rows": args.rows,
                                           "seed": args.seed, "augment": dataclasses.asdict(config)})
     written = set()
-    for index, directory in enumerate(args.dataset):
+    for index, directory in enumerate(args.data):
         dataset = load_dataset(directory)
         steps = dataset.wrist_rgb.shape[0]
         frames = np.linspace(0, steps - 1, args.rows).round().astype(int)

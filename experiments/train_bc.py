@@ -25,7 +25,10 @@ from vital_jax.train import train_bc
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    fields = config_io.describe(bc.bc_preset("cpu", "vital_bc", 4), bc.bc_preset("paper", "vital_bc", 4))
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="--set fields (the cpu preset's values for vital_bc, the paper's where "
+                                            "they differ; other methods change the model's inputs):\n" + fields)
     parser.add_argument("--task", required=True, choices=TASKS)
     parser.add_argument("--method", default="vital_bc", choices=bc.METHODS)
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))

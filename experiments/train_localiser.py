@@ -99,7 +99,9 @@ def contact_sheet(scenes: dict, pixels: np.ndarray, path: Path) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    fields = config_io.describe(learned.TrainConfig(localiser=learned.LocaliserConfig(task="usb")))
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="--set fields (TrainConfig; localiser.task follows --task):\n" + fields)
     parser.add_argument("--task", required=True, choices=TASKS)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--scenes", type=int, default=None, help="rendered scenes (default: TrainConfig's)")

@@ -22,14 +22,17 @@ from vital_jax.train import train_rl
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    fields = config_io.describe(residual.rl_preset("cpu", "vital"), residual.rl_preset("paper", "vital"))
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="--set fields (the cpu preset's values for vital, the paper's where "
+                                            "they differ):\n" + fields)
     parser.add_argument("--task", required=True, choices=TASKS)
     parser.add_argument("--method", default="vital", choices=residual.METHODS)
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--bc", type=Path, required=True, help="the BC run directory (train_bc.py --out)")
     parser.add_argument("--data", type=Path, default=None, help="demonstrations for RLPD (default: the BC data)")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides (fields below)")
     args = parser.parse_args()
     log = setup_logging()
     config = config_io.override(residual.rl_preset(args.preset, args.method), args.set)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -70,6 +72,28 @@ def test_methods_are_configs():
                               ("offset_fraction=-0.1", "offset_fraction must be in"), ("tau=nan", "finite")]:
         with pytest.raises(ValueError, match=match):
             config_io.override(rl, [assignment])
+
+
+def test_help_lists_every_field_set_accepts_with_its_type_and_value():
+    cpu, paper = bc.bc_preset("cpu", "vital_bc", 4), bc.bc_preset("paper", "vital_bc", 4)
+
+    def leaves(tree, prefix=""):  # the flattened JSON record: an independent walk over the same fields
+        for name, value in tree.items():
+            yield from leaves(value, prefix + name + ".") if isinstance(value, dict) else [(prefix + name, value)]
+
+    listed = {}
+    for line in config_io.describe(cpu, paper).splitlines():
+        match = re.fullmatch(r"  ([\w.]+): (\S[^=]*) = (.+?)(?:  \(paper: (.+)\))?", line)
+        assert match, line
+        listed[match[1]] = match
+    flat_cpu, flat_paper = dict(leaves(config_io.to_dict(cpu))), dict(leaves(config_io.to_dict(paper)))
+    assert list(listed) == list(flat_cpu)
+    for path, match in listed.items():
+        value = functools.reduce(getattr, path.split("."), cpu)
+        assert match[3] == repr(value) and match[2].split("[")[0] == type(value).__name__, (path, match[0])
+        assert (match[4] is not None) == (flat_paper[path] != flat_cpu[path]), path
+        config_io.override(cpu, [f"{path}={','.join(map(str, value)) if isinstance(value, tuple) else value}"])
+    assert listed["model.image_size"][4] == "128" and listed["model.layers"][2] == "int"
 
 
 def test_update_changes_params_and_is_deterministic(data_dir):

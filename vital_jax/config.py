@@ -93,3 +93,23 @@ def _replace_path(config, path: list[str], text: str, assignment: str):
         return dataclasses.replace(config, **{path[0]: _parse(text, current)})
     except ValueError as error:  # a value that does not parse, or that the config's checks refuse
         raise ValueError(f"override {assignment!r}: {error}") from None
+
+
+def _type_name(kind) -> str:
+    return kind.__name__ if isinstance(kind, type) else str(kind).replace("typing.", "")
+
+
+def describe(config, other=None, other_name: str = "paper", prefix: str = "") -> str:
+    """Every field `--set` accepts, one per line: `path: type = value`, with `other`'s value beside where the
+    two configs (e.g. the cpu and paper presets) differ. For a training script's `--help`."""
+    hints = typing.get_type_hints(type(config))
+    lines = []
+    for field in dataclasses.fields(config):
+        value, path = getattr(config, field.name), prefix + field.name
+        theirs = getattr(other, field.name) if other is not None else None
+        if dataclasses.is_dataclass(value):
+            lines.append(describe(value, theirs, other_name, path + "."))
+            continue
+        note = f"  ({other_name}: {theirs!r})" if other is not None and theirs != value else ""
+        lines.append(f"  {path}: {_type_name(hints[field.name])} = {value!r}{note}")
+    return "\n".join(lines)
