@@ -4,7 +4,7 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install lock train baselines ablation chaos test bench blind-push show clean
+.PHONY: install lock paper train baselines ablation chaos test bench blind-push show clean
 
 # The exact versions of constraints.txt (the lock: what CI and every target here install and test); pyproject.toml
 # states the compatible ranges a user's own environment may resolve instead.
@@ -104,6 +104,15 @@ ablation: install
 	@$(MAKE) --no-print-directory $(ABLATION_EVALS)
 	$(PY) experiments/ablation.py --run $(RUN)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
+
+# The paper's Tables 1-5 (README, "The paper's tables"): every task, 3 seeds, resumable (run it again after an
+# interruption: what is done is skipped); limit it with TASKS=, SEEDS=, TABLES=; writes runs/paper/tables.md.
+TASKS ?= usb plug key card pick
+SEEDS ?= 0 1 2
+TABLES ?= 1 2 3 4 5
+paper: install
+	$(PY) experiments/paper_tables.py --out runs/paper --preset $(PRESET) --tasks $(TASKS) --seeds $(SEEDS) \
+	    --tables $(TABLES) --episodes $(EVAL_EPISODES)
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed

@@ -47,9 +47,10 @@ def data_dir(tmp_path_factory):
 
 
 def test_methods_are_configs():
-    baku, visk, vital = (bc.bc_preset("paper", m, 4) for m in bc.METHODS)
+    baku, visk, vital, baku_semantic = (bc.bc_preset("paper", m, 4) for m in bc.METHODS)
     assert not baku.model.use_tactile and visk.model.use_tactile and vital.model.use_tactile
     assert not baku.augment.semantic and not visk.augment.semantic and vital.augment.semantic
+    assert not baku_semantic.model.use_tactile and baku_semantic.augment.semantic  # Table 4's "visual BC + Aug."
     assert baku.augment.crop_pad > 0 and baku.augment.colour_jitter  # every method: shift + colour jitter
     assert (vital.learning_rate, vital.batch_size, vital.iterations, vital.model.image_size) == (1e-4, 256, 20_000, 128)
     with pytest.raises(ValueError, match="semantic"):

@@ -1,8 +1,10 @@
 """Visuotactile behaviour cloning — BAKU, ViSk and ViTaL-BC are one agent with three configs.
 
-  baku      wrist image only
-  visk      wrist image + tactile
-  vital_bc  wrist image + tactile + semantic background augmentation
+  baku           wrist image only
+  visk           wrist image + tactile
+  vital_bc       wrist image + tactile + semantic background augmentation
+  baku_semantic  wrist image only + semantic background augmentation (the paper's Table 4 ablation,
+                 "visual BC + Aug."; its visuotactile twin, "visuo-tactile BC + Aug.", is vital_bc)
 
 All three use the random shift and colour jitter of the paper. The agent is two pure functions:
 `init(rng, config, normaliser) -> BCState` and `update(config, state, batch) -> (state, metrics)`;
@@ -27,7 +29,9 @@ from vital_jax.data import DatasetArrays, Normaliser, sample_batch
 from vital_jax.models import BCModelConfig, BCPolicy, bc_model_preset
 from vital_jax.runs import Checkpointer, read_run_json
 
-METHODS = ("baku", "visk", "vital_bc")
+METHODS = ("baku", "visk", "vital_bc", "baku_semantic")
+TACTILE_METHODS = ("visk", "vital_bc")
+SEMANTIC_METHODS = ("vital_bc", "baku_semantic")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,12 +69,13 @@ class BCConfig:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
         check_fields(self, positive=("learning_rate", "batch_size", "iterations", "log_every", "checkpoint_every",
                                      "eval_episodes"), non_negative=("eval_every",))
-        if self.model.use_tactile != (self.method != "baku"):
-            raise ValueError(f"method {self.method!r} {'uses' if self.method != 'baku' else 'does not use'} "
+        tactile = self.method in TACTILE_METHODS
+        if self.model.use_tactile != tactile:
+            raise ValueError(f"method {self.method!r} {'uses' if tactile else 'does not use'} "
                              f"tactile, but model.use_tactile is {self.model.use_tactile}")
-        if self.augment.semantic != (self.method == "vital_bc"):
-            raise ValueError(f"semantic augmentation is what makes vital_bc; method {self.method!r} has "
-                             f"augment.semantic={self.augment.semantic}")
+        if self.augment.semantic != (self.method in SEMANTIC_METHODS):
+            raise ValueError(f"semantic augmentation is what makes {' and '.join(SEMANTIC_METHODS)}; method "
+                             f"{self.method!r} has augment.semantic={self.augment.semantic}")
 
 
 def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
@@ -88,8 +93,8 @@ def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
       network first touches 5.2 mm from the hole's axis instead of 4.4 and pushes at the 36 N cap; eval.py
       in-domain 2/50 ensembled, 14/50 not; README, "BC design choices").
     """
-    model = dataclasses.replace(bc_model_preset(preset), use_tactile=method != "baku", action_dim=action_dim)
-    augment_config = AugmentConfig(semantic=method == "vital_bc")
+    model = dataclasses.replace(bc_model_preset(preset), use_tactile=method in TACTILE_METHODS, action_dim=action_dim)
+    augment_config = AugmentConfig(semantic=method in SEMANTIC_METHODS)
     if preset == "paper":
         return BCConfig(method, preset, model, augment_config)
     if preset == "cpu":

@@ -48,7 +48,7 @@ class LoadedPolicy:
 
     Attributes:
       run_dir: the run directory; record: its config.json; checkpoint_step: the restored checkpoint.
-      task, method ("baku", "visk", "vital_bc", "vital", "rlpd", or "visual_residual": ViTaL's residual RL on a
+      task, method ("baku", "visk", "vital_bc", "baku_semantic", "vital", "rlpd", or "visual_residual": ViTaL's residual RL on a
         base without touch, the paper's tactile ablation), preset.
       env: the EnvConfig the policy is evaluated in, as JSON-able data (`vital_jax.envs.EnvConfig` fields).
       dataset: the BC training data's metadata (less its episode list): action and tactile specs.

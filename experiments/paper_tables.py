@@ -1,0 +1,381 @@
+"""The paper's Tables 1-5 in simulation: trains and evaluates everything they need, resumably, then writes them.
+
+  python experiments/paper_tables.py --out runs/paper [--tasks usb plug] [--seeds 0 1 2] [--tables 1 4]
+      [--preset cpu] [--episodes 50] [--plan]          (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4")
+
+Per task, under OUT/TASK/: `demos/` (32 expert demonstrations, 6 Hz; one set for every seed, as in the
+paper), `METHOD/seedS/` (BC: baku, visk, vital_bc, baku_semantic, each seed a whole run and all of a
+method's seeds in one train_bc.py process; RL: vital and rlpd on vital_bc's seed S, visual_residual on
+baku's), `localiser/`, and `eval/METHOD_seedS_SETTING[_REACH].json` (eval.py, 50 episodes from its own
+seed: starts no demonstration saw). Only the jobs the chosen tables need are planned. A job is done when
+its outputs exist (a trainer's `done` marker is written after it exits cleanly; a killed trainer resumes
+from its checkpoint when the command runs again); the plan runs in order, printing each job with the time
+left estimated from the jobs finished so far. Then OUT/tables.json (one record per table, task, method,
+setting and seed: `episodes`, `successes`), OUT/tables.md (the paper's numbers beside ours: the mean over
+seeds, the min-max and a 95 % Wilson interval over the pooled episodes) with the paper's four claims
+tested, and OUT/curves.png (online success per seed of ViTaL and RLPD).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from common import setup_logging
+
+from vital_jax.data import write_json
+from vital_jax.envs import TASKS
+
+HERE = Path(__file__).resolve().parent
+INSERTIONS = ("plug", "usb", "card", "key")  # the paper's column order
+BASELINES = ("baku", "visk", "rlpd", "vital_bc")
+# table -> (tasks, [(method, setting, reach)]); Table 4's semantic rows are averaged by the paper "across three
+# unseen object positions with background distractors": our spatial_scene.
+TABLES = {
+    1: (("plug", "usb", "card", "key", "pick"), [(m, "in_domain", None) for m in BASELINES + ("vital",)]),
+    2: (INSERTIONS, [(m, s, None) for s in ("spatial", "scene") for m in BASELINES + ("vital",)]),
+    3: (INSERTIONS, [(m, "spatial_scene", None) for m in BASELINES + ("vital",)]),
+    4: (("plug", "usb", "card"), [(m, "in_domain", None) for m in ("baku", "visk", "visual_residual", "vital")]
+        + [(m, "spatial_scene", None) for m in ("baku", "baku_semantic", "visk", "vital_bc")]),
+    5: (("plug", "usb", "card"), [(m, "far", r) for r in ("learned", "oracle") for m in ("visk", "vital_bc", "vital")]),
+}
+# The paper's results (successes, trials), by table, method, setting and task.
+PAPER = {
+    1: {"baku": {"in_domain": dict(plug=(4, 10), usb=(4, 10), card=(1, 10), key=(5, 10), pick=(10, 10))},
+        "visk": {"in_domain": dict(plug=(7, 10), usb=(3, 10), card=(4, 10), key=(5, 10), pick=(10, 10))},
+        "rlpd": {"in_domain": dict(plug=(3, 10), usb=(0, 10), card=(2, 10), key=(1, 10), pick=(10, 10))},
+        "vital_bc": {"in_domain": dict(plug=(7, 10), usb=(4, 10), card=(5, 10), key=(5, 10), pick=(10, 10))},
+        "vital": {"in_domain": dict(plug=(9, 10), usb=(9, 10), card=(10, 10), key=(9, 10), pick=(10, 10))}},
+    2: {"baku": {"spatial": dict(plug=(15, 30), usb=(5, 30), card=(7, 30), key=(11, 30)),
+                 "scene": dict(plug=(0, 30), usb=(0, 30), card=(0, 30), key=(0, 30))},
+        "visk": {"spatial": dict(plug=(19, 30), usb=(6, 30), card=(15, 30), key=(14, 30)),
+                 "scene": dict(plug=(0, 30), usb=(0, 30), card=(0, 30), key=(0, 30))},
+        "rlpd": {"spatial": dict(plug=(5, 30), usb=(0, 30), card=(3, 30), key=(2, 30)),
+                 "scene": dict(plug=(0, 30), usb=(0, 30), card=(0, 30), key=(0, 30))},
+        "vital_bc": {"spatial": dict(plug=(21, 30), usb=(10, 30), card=(16, 30), key=(12, 30)),
+                     "scene": dict(plug=(24, 30), usb=(8, 30), card=(13, 30), key=(17, 30))},
+        "vital": {"spatial": dict(plug=(28, 30), usb=(24, 30), card=(28, 30), key=(22, 30)),
+                  "scene": dict(plug=(27, 30), usb=(23, 30), card=(25, 30), key=(24, 30))}},
+    3: {"baku": {"spatial_scene": dict(plug=(0, 30), usb=(0, 30), card=(0, 30), key=(0, 30))},
+        "visk": {"spatial_scene": dict(plug=(0, 30), usb=(0, 30), card=(0, 30), key=(0, 30))},
+        "rlpd": {"spatial_scene": dict(plug=(0, 30), usb=(0, 30), card=(0, 30), key=(0, 30))},
+        # The paper prints 13/10 for ViTaL-BC on the key, a typo; shown as printed.
+        "vital_bc": {"spatial_scene": dict(plug=(24, 30), usb=(9, 30), card=(19, 30), key=(13, 10))},
+        "vital": {"spatial_scene": dict(plug=(29, 30), usb=(25, 30), card=(27, 30), key=(27, 30))}},
+    4: {"baku": {"in_domain": dict(plug=(4, 10), usb=(4, 10), card=(1, 10)),
+                 "spatial_scene": dict(plug=(0, 10), usb=(0, 10), card=(0, 10))},
+        "visk": {"in_domain": dict(plug=(7, 10), usb=(3, 10), card=(4, 10)),
+                 "spatial_scene": dict(plug=(0, 10), usb=(0, 10), card=(0, 10))},
+        "visual_residual": {"in_domain": dict(plug=(9, 10), usb=(7, 10), card=(0, 10))},
+        "vital": {"in_domain": dict(plug=(9, 10), usb=(9, 10), card=(10, 10))},
+        "baku_semantic": {"spatial_scene": dict(plug=(4.7, 10), usb=(2.3, 10), card=(0.7, 10))},
+        "vital_bc": {"spatial_scene": dict(plug=(8.3, 10), usb=(3, 10), card=(6.3, 10))}},
+    5: {"visk": {"far": dict(plug=(0, 25), usb=(0, 25), card=(0, 25))},
+        "vital_bc": {"far": dict(plug=(16, 25), usb=(9, 25), card=(13, 25))},
+        "vital": {"far": dict(plug=(21, 25), usb=(16, 25), card=(19, 25))}},
+}
+NAMES = {"baku": "BAKU", "visk": "ViSk", "rlpd": "RLPD", "vital_bc": "ViTaL-BC", "vital": "ViTaL",
+         "visual_residual": "visual BC + residual RL", "baku_semantic": "BAKU + semantic aug."}
+BC_METHODS = ("baku", "visk", "vital_bc", "baku_semantic")
+RL_BASE = {"vital": "vital_bc", "rlpd": "vital_bc", "visual_residual": "baku"}  # RL method -> its BC run
+# Seconds each kind of job takes with the cpu preset on a 2-core machine (README, "Throughput"): the first
+# estimate; once jobs finish, the estimate is scaled by how long they actually took.
+ESTIMATE_S = {"demos": 120, "bc": 600, "rl": 600, "rlpd": 900, "localiser": 300, "eval": 90, "eval_far": 150}
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One command of the plan: done when every path of `outputs` exists; `markers` are written after the
+    command exits cleanly (trainers resume from their checkpoints, so a marker says a run is finished)."""
+
+    name: str
+    kind: str
+    commands: tuple[tuple[str, ...], ...]  # run in order, each must succeed
+    outputs: tuple[Path, ...]
+    markers: tuple[Path, ...] = ()
+
+    def done(self) -> bool:
+        return all(p.exists() for p in self.outputs)
+
+    @property
+    def estimate_s(self) -> float:
+        return ESTIMATE_S[self.kind] * max(1, len(self.markers))
+
+
+def script(name: str, *args) -> tuple[str, ...]:
+    return (sys.executable, str(HERE / f"{name}.py"), *map(str, args))
+
+
+def cells(tables, tasks) -> list[tuple[int, str, str, str, str | None]]:
+    """(table, task, method, setting, reach) for every cell of the chosen tables on the chosen tasks."""
+    return [(t, task, method, setting, reach) for t in tables for task in TABLES[t][0] if task in tasks
+            for method, setting, reach in TABLES[t][1]]
+
+
+def eval_path(out: Path, task: str, method: str, seed: int, setting: str, reach: str | None) -> Path:
+    return out / task / "eval" / f"{method}_seed{seed}_{setting}{'_' + reach if reach else ''}.json"
+
+
+def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Job]:
+    """The jobs the chosen tables need, in an order that respects their dependencies."""
+    needed = cells(tables, tasks)
+    jobs = []
+    for task in [t for t in TASKS if t in {c[1] for c in needed}]:
+        root = out / task
+        methods = {c[2] for c in needed if c[1] == task}
+        bc_methods = [m for m in BC_METHODS if m in methods | {RL_BASE[r] for r in methods if r in RL_BASE}]
+        demos = root / "demos"
+        jobs.append(Job(f"{task}: demonstrations", "demos", (
+            script("collect", "--task", task, "--episodes", 32, "--preset", preset, "--out", root / "demos_30hz"),
+            script("subsample", "--data", root / "demos_30hz", "--hz", 6, "--out", demos)),
+            (demos / "metadata.json",)))
+        for method in bc_methods:
+            todo = [s for s in seeds if not (root / method / f"seed{s}" / "done").exists()]
+            markers = tuple(root / method / f"seed{s}" / "done" for s in seeds)
+            jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}", "bc",
+                            (script("train_bc", "--task", task, "--method", method, "--preset", preset, "--data",
+                                    demos, "--out", root / method, "--seeds", *(todo or seeds)),), markers, markers))
+        for method in [m for m in ("vital", "visual_residual", "rlpd") if m in methods]:
+            for seed in seeds:
+                run = root / method / f"seed{seed}"
+                jobs.append(Job(f"{task}: {method} seed {seed}", "rlpd" if method == "rlpd" else "rl",
+                                (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
+                                        "--preset", preset, "--bc", root / RL_BASE[method] / f"seed{seed}",
+                                        "--out", run, "--set", f"seed={seed}"),), (run / "done",), (run / "done",)))
+        if any(c[4] == "learned" for c in needed if c[1] == task):
+            localiser = root / "localiser"
+            # train_localiser.py does not resume (5 minutes): a killed one starts over.
+            jobs.append(Job(f"{task}: localiser", "localiser", (("rm", "-rf", str(localiser)),
+                                                                 script("train_localiser", "--task", task, "--out",
+                                                                        localiser)),
+                            (localiser / "done",), (localiser / "done",)))
+        for _, _, method, setting, reach in sorted({c for c in needed if c[1] == task}, key=str):
+            for seed in seeds:
+                path = eval_path(out, task, method, seed, setting, reach)
+                if any(j.outputs == (path,) for j in jobs):
+                    continue
+                extra = ("--reach", reach) + (("--localiser", root / "localiser") if reach == "learned" else ())
+                jobs.append(Job(f"{task}: eval {method} seed {seed} {setting}{' ' + reach if reach else ''}",
+                                "eval_far" if reach else "eval",
+                                (script("eval", "--run", root / method / f"seed{seed}", "--setting", setting,
+                                        "--episodes", episodes, "--json", path, *(extra if reach else ())),),
+                                (path,)))
+    return jobs
+
+
+def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run) -> None:
+    """Runs the jobs not done, in order, each with its output in log_dir; stops at the first failure, naming
+    the job and its log. Prints progress and the estimated time left."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    todo = [j for j in jobs if not j.done()]
+    log.info("%d of %d jobs done; %d to run, about %.0f min by the first estimate", len(jobs) - len(todo),
+             len(jobs), len(todo), sum(j.estimate_s for j in todo) / 60)
+    spent, estimated = 0.0, 0.0
+    for index, job in enumerate(todo):
+        left = sum(j.estimate_s for j in todo[index:]) * (spent / estimated if estimated else 1.0)
+        log.info("[%d/%d] %s (about %.0f min left)", index + 1, len(todo), job.name, left / 60)
+        path = log_dir / (job.name.replace(": ", "_").replace(" ", "_") + ".log")
+        started = time.time()
+        with path.open("a") as output:
+            for command in job.commands:
+                result = run(list(command), stdout=output, stderr=subprocess.STDOUT)
+                if result.returncode != 0:
+                    raise SystemExit(f"{job.name}: exit status {result.returncode}; its output: {path}")
+        for marker in job.markers:
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.write_text(json.dumps({"finished": time.time()}))
+        if not job.done():
+            missing = [str(p) for p in job.outputs if not p.exists()]
+            raise SystemExit(f"{job.name}: finished but did not write {missing}; its output: {path}")
+        spent += time.time() - started
+        estimated += job.estimate_s
+
+
+def records(out: Path, tasks, seeds, tables) -> list[dict]:
+    """One record per table, task, method, setting (reach) and seed whose evaluation exists."""
+    rows = []
+    for table, task, method, setting, reach in cells(tables, tasks):
+        for seed in seeds:
+            path = eval_path(out, task, method, seed, setting, reach)
+            if path.exists():
+                result = json.loads(path.read_text())
+                rows.append({"table": table, "task": task, "method": method, "setting": setting, "reach": reach,
+                             "seed": seed, "episodes": int(result["episodes"]), "successes": int(result["successes"])})
+    return rows
+
+
+def wilson(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate (a closed form; sound at 0 and n successes)."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def summary(rows: list[dict]) -> dict | None:
+    """mean over seeds, min, max (rates) and the Wilson interval of the pooled episodes; None if no rows."""
+    if not rows:
+        return None
+    rates = [r["successes"] / r["episodes"] for r in rows]
+    low, high = wilson(sum(r["successes"] for r in rows), sum(r["episodes"] for r in rows))
+    return {"mean": sum(rates) / len(rates), "min": min(rates), "max": max(rates), "low": low, "high": high,
+            "seeds": len(rows)}
+
+
+def cell_text(stats: dict | None) -> str:
+    if stats is None:
+        return "not run"
+    return (f"{100 * stats['mean']:.0f}% ({100 * stats['min']:.0f}-{100 * stats['max']:.0f}; "
+            f"CI {100 * stats['low']:.0f}-{100 * stats['high']:.0f}; {stats['seeds']} seeds)")
+
+
+def rate(rows, **where) -> float | None:
+    """Mean success rate over seeds of the rows matching `where` (an evaluation two tables share counts once)."""
+    unique = {(r["task"], r["method"], r["setting"], r["reach"], r["seed"]): r for r in rows
+              if all(r[k] == v for k, v in where.items())}
+    stats = summary(list(unique.values()))
+    return None if stats is None else stats["mean"]
+
+
+def markdown(rows: list[dict], tables, tasks) -> str:
+    lines = ["# The paper's tables in simulation", "",
+             "Each cell: the paper's result (x/n), then ours: the mean success rate over seeds (min-max over "
+             "seeds; a 95 % Wilson interval over the pooled episodes; how many seeds).", ""]
+    for table in tables:
+        table_tasks = [t for t in TABLES[table][0] if t in tasks]
+        columns = sorted({(s, r) for _, s, r in TABLES[table][1]}, key=lambda c: [x for _, x, _ in
+                                                                               TABLES[table][1]].index(c[0]))
+        lines += [f"## Table {table}", ""]
+        for setting, reach in columns:
+            methods = [m for m, s, r in TABLES[table][1] if (s, r) == (setting, reach)]
+            lines += [f"**{setting}{' (' + reach + ' localiser)' if reach else ''}**", "",
+                      "| method | " + " | ".join(table_tasks) + " |", "|---" * (len(table_tasks) + 1) + "|"]
+            for method in methods:
+                cells_ = []
+                for task in table_tasks:
+                    paper = PAPER[table].get(method, {}).get(setting, {}).get(task)
+                    ours = summary([r for r in rows if (r["table"], r["task"], r["method"], r["setting"],
+                                                        r["reach"]) == (table, task, method, setting, reach)])
+                    cells_.append(f"paper {paper[0]:g}/{paper[1]} · ours {cell_text(ours)}" if paper
+                                  else f"ours {cell_text(ours)}")
+                lines.append(f"| {NAMES[method]} | " + " | ".join(cells_) + " |")
+            lines.append("")
+    lines += ["## The paper's four claims", ""] + [f"- {c}" for c in claims(rows)] + [""]
+    return "\n".join(lines)
+
+
+def verdict(gaps: list[float], held: float, mixed: float) -> str:
+    """held: the mean gap >= `held` and no task below `mixed`; mixed: some task >= `held` or the mean >= `mixed`."""
+    mean = sum(gaps) / len(gaps)
+    if mean >= held and min(gaps) >= mixed:
+        return "held"
+    return "mixed" if max(gaps) >= held or mean >= mixed else "not held"
+
+
+def claims(rows: list[dict]) -> list[str]:
+    """The paper's four claims against our records, each held / mixed / not held (`verdict`) with its gaps in
+    points of success rate per task, or not measured yet. Thresholds (held, mixed): claims 1 and 2 (30, 10),
+    claim 3 (20, 0), claim 4 — far minus in-domain — (-20, -30)."""
+    out = []
+    tasks = sorted({r["task"] for r in rows})
+
+    def gaps(pairs):
+        found = [(task, a, b) for task in tasks for a, b in [pairs(task)] if a is not None and b is not None]
+        return [(task, 100 * (a - b)) for task, a, b in found]
+
+    def line(text, found, held, mixed):
+        if not found:
+            return f"{text}: not measured yet"
+        return (f"{text}: **{verdict([g for _, g in found], held, mixed)}** — "
+                + ", ".join(f"{task} {g:+.0f}" for task, g in found) + " points")
+
+    def best_baseline(task, setting):
+        rates = [rate(rows, task=task, method=m, setting=setting) for m in BASELINES]
+        rates = [r for r in rates if r is not None]
+        return max(rates) if rates else None
+
+    found = gaps(lambda t: (rate(rows, task=t, method="vital", setting="scene"), best_baseline(t, "scene")))
+    out.append(line("(1) ViTaL beats the best baseline by >= 40 points in unseen scenes (Table 2, scene)",
+                    found, 30, 10))
+    found = gaps(lambda t: (rate(rows, task=t, method="vital", setting="in_domain"),
+                            rate(rows, task=t, method="visual_residual", setting="in_domain")))
+    out.append(line("(2) removing touch costs about 40 points (Table 4: ViTaL minus visual BC + residual RL)",
+                    found, 30, 10))
+    found = gaps(lambda t: (rate(rows, task=t, method="vital_bc", setting="spatial_scene"),
+                            rate(rows, task=t, method="visk", setting="spatial_scene")))
+    found += gaps(lambda t: (rate(rows, task=t, method="baku_semantic", setting="spatial_scene"),
+                             rate(rows, task=t, method="baku", setting="spatial_scene")))
+    out.append(line("(3) semantic augmentation is what survives scene changes (Table 4: with minus without, "
+                    "ViSk then BAKU)", found, 20, 0))
+    found = gaps(lambda t: (rate(rows, task=t, method="vital", setting="far", reach="learned"),
+                            rate(rows, task=t, method="vital", setting="in_domain")))
+    out.append(line("(4) reaching + the local policy generalises to novel positions (Table 5: ViTaL far with "
+                    "the learned localiser minus ViTaL in-domain; held within 20 points)", found, -20, -30))
+    return out
+
+
+def curves(out: Path, tasks, seeds, path: Path) -> bool:
+    """Online success rate per seed of ViTaL and RLPD (from their metrics.jsonl); False if none ran yet."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    runs = [(task, method, seed, out / task / method / f"seed{seed}" / "metrics.jsonl")
+            for task in tasks for method in ("vital", "rlpd") for seed in seeds]
+    runs = [r for r in runs if r[3].exists()]
+    if not runs:
+        return False
+    figure, axes = plt.subplots(1, len({r[0] for r in runs}), figsize=(5 * len({r[0] for r in runs}), 3.5),
+                                squeeze=False)
+    for axis, task in zip(axes[0], sorted({r[0] for r in runs})):
+        for _, method, seed, metrics in [r for r in runs if r[0] == task]:
+            records_ = [json.loads(line) for line in metrics.read_text().splitlines()]
+            axis.plot([r["env_steps"] for r in records_], [r["success_rate"] for r in records_],
+                      color="C0" if method == "vital" else "C1", alpha=0.5 + 0.15 * seed,
+                      label=f"{NAMES[method]} seed {seed}")
+        axis.set(title=task, xlabel="environment steps", ylabel="online success rate", ylim=(0, 1))
+        axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return True
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("runs/paper"))
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--tables", nargs="+", type=int, default=sorted(TABLES), choices=sorted(TABLES))
+    parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
+    parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per cell and seed")
+    parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
+    args = parser.parse_args()
+    if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
+        raise SystemExit(f"--seeds must be distinct and non-negative, got {args.seeds}")
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+    log = setup_logging()
+    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes)
+    if args.plan:
+        for job in jobs:
+            print(f"{'done' if job.done() else 'todo'}  {job.name}")
+        return
+    execute(jobs, args.out / "logs", log)
+    rows = records(args.out, args.tasks, args.seeds, args.tables)
+    write_json(args.out / "tables.json", rows)
+    (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks))
+    if curves(args.out, args.tasks, args.seeds, args.out / "curves.png"):
+        log.info("wrote %s", args.out / "curves.png")
+    log.info("wrote %s and %s", args.out / "tables.md", args.out / "tables.json")
+
+
+if __name__ == "__main__":
+    main()

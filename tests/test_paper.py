@@ -1,0 +1,102 @@
+"""`make paper` without training: the plan the tables need, a resumed execution that skips what is done and
+names what failed, the tables' statistics against closed forms, and the claims read from evaluations."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import paper_tables  # noqa: E402
+from common import setup_logging  # noqa: E402
+
+
+def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
+    jobs = paper_tables.plan(tmp_path, ["usb"], [0, 1], [4], "cpu", 50)
+    names = [j.name for j in jobs]
+    assert names[:5] == ["usb: demonstrations", "usb: baku seeds 0 1", "usb: visk seeds 0 1",
+                         "usb: vital_bc seeds 0 1", "usb: baku_semantic seeds 0 1"]
+    assert "usb: rlpd seed 0" not in names and "usb: localiser" not in names  # Table 4 needs neither
+    visual = next(j for j in jobs if j.name == "usb: visual_residual seed 1")
+    command = visual.commands[0]
+    assert command[command.index("--bc") + 1] == str(tmp_path / "usb" / "baku" / "seed1")  # no touch anywhere
+    assert command[command.index("--method") + 1] == "vital" and "seed=1" in command
+    evals = [j for j in jobs if j.kind == "eval"]
+    # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each, every one after the runs it reads.
+    assert len(evals) == 16 and all(names.index(j.name) > names.index("usb: visual_residual seed 1") for j in evals)
+    assert all(j.outputs[0].parent == tmp_path / "usb" / "eval" for j in evals)
+    assert {j.kind for j in paper_tables.plan(tmp_path, ["card"], [0], [5], "cpu", 10)} >= {"localiser", "eval_far"}
+
+
+def fake_run(calls, fail=None):
+    """Stands in for subprocess.run: eval commands write their JSON (6 of 10 successes), trainers do nothing
+    (the executor writes their markers); a command containing `fail` exits 3."""
+    def run(command, stdout, stderr):
+        calls.append(command)
+        if fail and fail in command:
+            return subprocess.CompletedProcess(command, 3)
+        if "--json" in command:
+            path = Path(command[command.index("--json") + 1])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({"episodes": 10, "successes": 6}))
+        if any(c.endswith("subsample.py") for c in command):
+            out = Path(command[command.index("--out") + 1])
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "metadata.json").write_text("{}")
+        return subprocess.CompletedProcess(command, 0)
+    return run
+
+
+def test_execution_resumes_skipping_what_is_done_and_names_a_failure(tmp_path):
+    log = setup_logging()
+    jobs = paper_tables.plan(tmp_path, ["pick"], [0], [1], "cpu", 10)
+    calls = []
+    with pytest.raises(SystemExit, match=r"pick: vital seed 0: exit status 3; its output: .*pick_vital_seed_0\.log"):
+        paper_tables.execute(jobs, tmp_path / "logs", log, fake_run(calls, fail="--bc"))
+    ran = len(calls)
+    assert (tmp_path / "pick" / "vital_bc" / "seed0" / "done").exists()
+    assert not (tmp_path / "pick" / "vital" / "seed0" / "done").exists()
+    calls.clear()
+    jobs = paper_tables.plan(tmp_path, ["pick"], [0], [1], "cpu", 10)  # the command run again
+    paper_tables.execute(jobs, tmp_path / "logs", log, fake_run(calls))
+    assert not any(c[1].endswith(("collect.py", "train_bc.py")) for c in calls)  # done before: skipped
+    assert sum(c[1].endswith("train_rl.py") for c in calls) == 2 and ran >= 5  # vital (redone) and rlpd
+    assert all(j.done() for j in jobs)
+    calls.clear()
+    paper_tables.execute(jobs, tmp_path / "logs", log, fake_run(calls))
+    assert calls == []
+    rows = paper_tables.records(tmp_path, ["pick"], [0], [1])
+    assert sorted(r["method"] for r in rows) == sorted(paper_tables.BASELINES + ("vital",))
+    assert all((r["table"], r["setting"], r["episodes"], r["successes"]) == (1, "in_domain", 10, 6) for r in rows)
+
+
+def test_wilson_interval_matches_its_closed_forms():
+    z2 = 1.959964 ** 2
+    assert paper_tables.wilson(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))
+    assert paper_tables.wilson(10, 10) == pytest.approx((10 / (10 + z2), 1.0))
+    low, high = paper_tables.wilson(25, 50)
+    assert (low, high) == pytest.approx((0.3664, 0.6336), abs=1e-4)  # the textbook 25/50 interval
+
+
+def rows_for(table, task, setting, rates, seeds=(0, 1, 2)):
+    return [{"table": table, "task": task, "method": m, "setting": setting, "reach": None, "seed": s,
+             "episodes": 50, "successes": k} for m, ks in rates.items() for s, k in zip(seeds, ks)]
+
+
+def test_tables_and_claims_read_the_records():
+    rows = rows_for(4, "usb", "in_domain", {"vital": (45, 40, 35), "visual_residual": (5, 10, 0),
+                                            "baku": (1, 2, 3), "visk": (2, 2, 2)})
+    rows += rows_for(4, "plug", "in_domain", {"vital": (10, 10, 10), "visual_residual": (10, 10, 10)})
+    stats = paper_tables.summary([r for r in rows if r["method"] == "vital" and r["task"] == "usb"])
+    assert (stats["mean"], stats["min"], stats["max"], stats["seeds"]) == pytest.approx((0.8, 0.7, 0.9, 3))
+    claims = paper_tables.claims(rows)
+    assert claims[1].startswith("(2)") and "**mixed**" in claims[1] and "usb +70" in claims[1] and "plug +0" in claims[1]
+    assert "not measured yet" in claims[0] and "not measured yet" in claims[3]
+    text = paper_tables.markdown(rows, [4], ["usb", "plug"])
+    assert "| method | plug | usb |" in text  # the paper's column order, only the tasks asked for
+    assert "| ViTaL | paper 9/10 · ours 20% (20-20; CI 14-27; 3 seeds) | paper 9/10 · ours 80% (70-90; CI" in text
+    assert "| BAKU + semantic aug. | paper 4.7/10 · ours not run | paper 2.3/10 · ours not run |" in text
