@@ -54,6 +54,9 @@ def main() -> None:
     except DatasetError as error:
         log.error("%s", error)
         sys.exit(1)
+    if metadata["source"].get("features_not_imported"):
+        log.warning("features not imported (no field of ours holds them): %s",
+                    metadata["source"]["features_not_imported"])
     steps = sum(e["length"] for e in metadata["episodes"])
     log.info("wrote %d episodes, %d steps at %g Hz from %s to %s", len(metadata["episodes"]), steps,
              metadata["control_hz"], args.root, args.out)

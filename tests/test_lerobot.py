@@ -154,6 +154,9 @@ def test_foreign_recording_is_mapped_by_flags_and_refused_when_unclear(exported,
                             action_convention="vital", mask="vital.wrist_seg", tactile_baseline="none")
     metadata = import_lerobot(foreign, tmp_path / "back", options)
     assert metadata["source"]["success"] == "assumed (demonstrations)" and metadata["mask"]["kind"] == "binary"
+    assert metadata["source"]["features_not_imported"] == ["observation.state", "vital.privileged.error",
+                                                         "vital.privileged.tool_pos", "vital.privileged.yaw",
+                                                         "vital.timestamp"]
     for original, back in zip(iter_episodes(ours), iter_episodes(tmp_path / "back"), strict=True):
         np.testing.assert_array_equal(back["wrist_rgb"], original["wrist_rgb"])  # PNG is lossless
         np.testing.assert_array_equal(back["actions"], original["actions"])

@@ -83,7 +83,7 @@ EXPORT_FEATURES = {"actions": "action", "touch_memory": "observation.state", "ta
                    "wrist_rgb": IMAGE_KEY, "wrist_seg": "vital.wrist_seg", "wrist_mask": "vital.wrist_mask",
                    "timestamps": "vital.timestamp"}
 PRIVILEGED_PREFIX = "vital.privileged."
-INDEX_FEATURES = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+LEROBOT_INDEX_FEATURES = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 ACTION_CONVENTIONS = {
     "vital": "the feature already holds our actions: dx, dy, dz (m), dyaw (rad) relative in the heading frame "
              "(the base frame turned by the hand's yaw), then optionally the gripper, 0 open .. 1 closed",
@@ -91,15 +91,13 @@ ACTION_CONVENTIONS = {
 
 
 def _pyarrow():
-    """pyarrow, pyarrow.parquet and pyarrow.compute, imported on first use: the `lerobot` extra, not a core
-    dependency."""
+    """pyarrow and pyarrow.parquet, imported on first use: the `lerobot` extra, not a core dependency."""
     try:
         import pyarrow
-        import pyarrow.compute
         import pyarrow.parquet
     except ImportError:
         raise DatasetError("LeRobot interchange needs pyarrow: pip install 'vital_jax[lerobot]'") from None
-    return pyarrow, pyarrow.parquet, pyarrow.compute
+    return pyarrow, pyarrow.parquet
 
 
 def _av():
@@ -114,11 +112,11 @@ def _av():
 
 @dataclasses.dataclass(frozen=True)
 class VideoOptions:
-    """How the wrist camera is encoded. The default, h264 4:4:4 at crf 0 (x264's lossless mode), leaves only
-    the RGB <-> YUV rounding: at most 1 level of 255 (tests/test_lerobot.py). yuv420p halves the colour
-    resolution, which at 64 px smears the colours of every edge (errors of 180 levels at a port's rim) but is
-    what browsers play; crf > 0 trades fidelity for size. gop: frames between keyframes (LeRobot's 2: any
-    frame decodes after at most one other)."""
+    """How the wrist camera is encoded (codec: a PyAV encoder name). The default, h264 4:4:4 at crf 0 (x264's
+    lossless mode), leaves only the RGB <-> YUV rounding: at most 1 level of 255 on rendered frames, 2 on random
+    colours (tests/test_lerobot.py). yuv420p halves the colour resolution, which at 64 px smears every colour
+    edge (120 levels off on usb frames, README "LeRobot interchange") but is what browsers play; crf > 0 trades
+    fidelity for size. gop: frames between keyframes (LeRobot's 2: a frame decodes after at most one other)."""
 
     codec: str = "libx264"
     pix_fmt: str = "yuv444p"
@@ -130,6 +128,11 @@ class VideoOptions:
             raise ValueError(f"pix_fmt must be yuv444p or yuv420p, got {self.pix_fmt!r}")
         if not 0 <= self.crf <= 51 or self.gop < 1:
             raise ValueError(f"crf must be in 0..51 and gop positive, got crf {self.crf}, gop {self.gop}")
+        av = _av()
+        try:
+            av.codec.Codec(self.codec, "w")
+        except (ValueError, av.FFmpegError):
+            raise ValueError(f"codec {self.codec!r} is not a video encoder of this PyAV") from None
 
 
 class VideoWriter:
@@ -188,6 +191,8 @@ def read_video(path: Path, from_timestamp: float, length: int, fps: int, where: 
                 container.seek(int(from_timestamp / stream.time_base), stream=stream, backward=True)
             for frame in container.decode(stream):
                 wanted = from_timestamp + len(frames) / fps
+                if frame.time is None:
+                    raise DatasetError(f"{path}: {where}: a frame without a timestamp")
                 if frame.time < wanted - TIMESTAMP_TOLERANCE_S:
                     continue
                 if frame.time > wanted + TIMESTAMP_TOLERANCE_S:
@@ -250,8 +255,12 @@ def _decode_images(encoded: list, where: str) -> np.ndarray:
     for index, data in enumerate(encoded):
         image = None if data is None else cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if image is None:
-            raise DatasetError(f"{where}: row {index} is not a decodable image")
-        frames.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB) if image.ndim == 3 else image)
+            raise DatasetError(f"{where}: row {index} holds no decodable image bytes")
+        if image.ndim == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+        if frames and image.shape != frames[0].shape:
+            raise DatasetError(f"{where}: row {index} is {image.shape}, row 0 {frames[0].shape}")
+        frames.append(image)
     return np.stack(frames)
 
 
@@ -282,6 +291,7 @@ def _feature(key: str, values: np.ndarray, metadata: dict) -> dict:
 
 
 def _stats(running: RunningStats, shape: list[int] | None = None) -> dict:
+    """A feature's entry of meta/stats.json (images: per channel, `shape` (3, 1, 1), in 0..1)."""
     result = running.result()
     shaped = {k: np.reshape(result[k], shape).tolist() if shape else result[k] for k in ("min", "max", "mean", "std")}
     return {**shaped, "count": [result["count"]]}
@@ -306,12 +316,31 @@ def _fps(metadata: dict, where: str) -> int:
     return int(round(fps))
 
 
+def _index_columns(index: int, start: int, length: int, fps: int) -> dict[str, np.ndarray]:
+    """LeRobot's per-frame bookkeeping of episode `index`, whose first row is row `start` of the dataset."""
+    frame_index = np.arange(length, dtype=np.int64)
+    return {"timestamp": (frame_index / fps).astype(np.float32), "frame_index": frame_index,
+            "episode_index": np.full(length, index, np.int64),
+            "index": np.arange(start, start + length, dtype=np.int64), "task_index": np.zeros(length, np.int64)}
+
+
+def _episode_row(index: int, start: int, episode: dict, task: str, span: tuple[float, float]) -> dict:
+    """One row of meta/episodes: where episode `index` lies in the data file (rows) and the mp4 (s)."""
+    length = len(episode["actions"])
+    return {"episode_index": index, "tasks": [task], "length": length, "data/chunk_index": 0, "data/file_index": 0,
+            "dataset_from_index": start, "dataset_to_index": start + length,
+            f"videos/{IMAGE_KEY}/chunk_index": 0, f"videos/{IMAGE_KEY}/file_index": 0,
+            f"videos/{IMAGE_KEY}/from_timestamp": span[0], f"videos/{IMAGE_KEY}/to_timestamp": span[1],
+            "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
+            "vital/success": bool(episode["success"]), "vital/tactile_baseline": episode["tactile_baseline"].tolist()}
+
+
 def export_lerobot(directory: Path, out: Path, video: VideoOptions | None = None) -> dict:
     """Writes the dataset at `directory` (format.py, read and validated episode by episode) as a LeRobot v3.0
-    dataset at `out` (a new or empty directory): one data parquet, one mp4, the meta files (module docstring).
-    Returns the info.json contents. DatasetError naming the file and field on bad input."""
-    pa, pq, _ = _pyarrow()
-    video = video or VideoOptions()
+    dataset at `out` (a new or empty directory): one data parquet (a row group per episode, as LeRobot writes
+    them), one mp4, the meta files (module docstring). Returns the info.json contents. DatasetError naming the
+    file and field on bad input."""
+    pa, pq = _pyarrow()
     directory, out = Path(directory), Path(out)
     metadata = read_metadata(directory)
     fps = _fps(metadata, str(directory / "metadata.json"))
@@ -319,19 +348,14 @@ def export_lerobot(directory: Path, out: Path, video: VideoOptions | None = None
         raise DatasetError(f"{out}: not empty; choose a new directory for the LeRobot dataset")
     size = metadata["image_size"]
     writer = VideoWriter(out / VIDEO_PATH.format(video_key=IMAGE_KEY, chunk_index=0, file_index=0), (size, size),
-                         fps, video)
+                         fps, video or VideoOptions())
     data_path = out / DATA_PATH.format(chunk_index=0, file_index=0)
     data_path.parent.mkdir(parents=True, exist_ok=True)
-    parquet, episode_rows, features, stats, total = None, [], {}, {}, 0
+    parquet, rows, features, stats, total = None, [], {}, {IMAGE_KEY: RunningStats(3)}, 0
     try:
         for index, (entry, episode) in enumerate(zip(metadata["episodes"], iter_episodes(directory, metadata))):
             length = len(episode["actions"])
-            frame_index = np.arange(length, dtype=np.int64)
-            columns = {**export_frames(episode, metadata),
-                       "timestamp": (frame_index / fps).astype(np.float32), "frame_index": frame_index,
-                       "episode_index": np.full(length, index, np.int64),
-                       "index": np.arange(total, total + length, dtype=np.int64),
-                       "task_index": np.zeros(length, np.int64)}
+            columns = {**export_frames(episode, metadata), **_index_columns(index, total, length, fps)}
             table = pa.table({k: arrow_column(v) for k, v in columns.items()})
             if parquet is None:
                 parquet = pq.ParquetWriter(str(data_path), table.schema, compression="snappy")
@@ -339,23 +363,12 @@ def export_lerobot(directory: Path, out: Path, video: VideoOptions | None = None
             elif set(columns) != set(features):
                 raise DatasetError(f"{directory / entry['file']}: fields {sorted(columns)} differ from the first "
                                    f"episode's {sorted(features)}")
-            parquet.write_table(table)  # one row group per episode, as LeRobot writes them
+            parquet.write_table(table)
             for key, values in columns.items():
                 if not key.startswith("vital."):
-                    stats.setdefault(key, RunningStats(int(np.prod(values.shape[1:])))).update(
-                        values.reshape(length, -1))
-            pixels = episode["wrist_rgb"].reshape(-1, 3) / 255.0
-            stats.setdefault(IMAGE_KEY, RunningStats(3)).update(pixels)
-            start, stop = writer.add(episode["wrist_rgb"])
-            episode_rows.append({
-                "episode_index": index, "tasks": [metadata["task"]], "length": length,
-                "data/chunk_index": 0, "data/file_index": 0,
-                "dataset_from_index": total, "dataset_to_index": total + length,
-                f"videos/{IMAGE_KEY}/chunk_index": 0, f"videos/{IMAGE_KEY}/file_index": 0,
-                f"videos/{IMAGE_KEY}/from_timestamp": start, f"videos/{IMAGE_KEY}/to_timestamp": stop,
-                "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
-                "vital/success": bool(episode["success"]),
-                "vital/tactile_baseline": episode["tactile_baseline"].tolist()})
+                    stats.setdefault(key, RunningStats(values[0].size)).update(values.reshape(length, -1))
+            stats[IMAGE_KEY].update(episode["wrist_rgb"].reshape(-1, 3) / 255.0)
+            rows.append(_episode_row(index, total, episode, metadata["task"], writer.add(episode["wrist_rgb"])))
             total += length
     finally:
         writer.close()
@@ -363,17 +376,16 @@ def export_lerobot(directory: Path, out: Path, video: VideoOptions | None = None
             parquet.close()
     features[IMAGE_KEY] = {"dtype": "video", "shape": [size, size, 3], "names": ["height", "width", "channels"],
                            "info": video_info(writer.path)}
-    info = {"codebase_version": CODEBASE_VERSION, "robot_type": "vital_jax", "total_episodes": len(episode_rows),
+    info = {"codebase_version": CODEBASE_VERSION, "robot_type": "vital_jax", "total_episodes": len(rows),
             "total_frames": total, "total_tasks": 1, "chunks_size": CHUNKS_SIZE,
             "data_files_size_in_mb": DATA_FILES_SIZE_IN_MB, "video_files_size_in_mb": VIDEO_FILES_SIZE_IN_MB,
-            "fps": fps, "splits": {"train": f"0:{len(episode_rows)}"}, "data_path": DATA_PATH,
-            "video_path": VIDEO_PATH, "features": features}
+            "fps": fps, "splits": {"train": f"0:{len(rows)}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH,
+            "features": features}
     episodes_path = out / EPISODES_PATH.format(chunk_index=0, file_index=0)
     episodes_path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(pa.Table.from_pylist(episode_rows), str(episodes_path))
+    pq.write_table(pa.Table.from_pylist(rows), str(episodes_path))
     pq.write_table(_task_table([metadata["task"]]), str(out / TASKS_PATH))
-    image_shape = [3, 1, 1]
-    write_json(out / STATS_PATH, {k: _stats(v, image_shape if k == IMAGE_KEY else None) for k, v in stats.items()})
+    write_json(out / STATS_PATH, {k: _stats(v, [3, 1, 1] if k == IMAGE_KEY else None) for k, v in stats.items()})
     write_json(out / VITAL_METADATA_PATH, metadata)
     write_json(out / INFO_PATH, info)
     return info
@@ -411,7 +423,7 @@ class ImportOptions:
       screen, masks.chroma_key_mask), or "all" (every pixel relevant: semantic augmentation replaces nothing).
     success_key: a per-frame bool feature (e.g. next.success); an episode succeeded when any frame says so.
       None: every episode is a successful demonstration (recorded in metadata source).
-    task: the task name (None: the first task string in meta/tasks.parquet).
+    task: the task name (None: the one task the episodes name; episodes of several tasks need it).
     """
 
     image_key: str = IMAGE_KEY
@@ -467,8 +479,10 @@ def _feature_of(info: dict, key: str, root: Path, role: str) -> dict:
     return info["features"][key]
 
 
-def _read_parquets(root: Path, paths: list[str], columns: list[str], where: str):
-    pa, pq, _ = _pyarrow()
+def _read_parquets(root: Path, paths: list[str], columns: list[str], where: str, filters=None):
+    """The `columns` (all when empty) of the parquet files at `paths` under `root`, one table; `filters` as
+    pyarrow.parquet.read_table takes them (row groups whose statistics rule them out are not read)."""
+    pa, pq = _pyarrow()
     tables = []
     for relative in paths:
         path = Path(root) / relative
@@ -479,7 +493,7 @@ def _read_parquets(root: Path, paths: list[str], columns: list[str], where: str)
             missing = [c for c in columns if c not in schema.names]
             if missing:
                 raise DatasetError(f"{path}: no column(s) {missing} (columns: {schema.names})")
-            tables.append(pq.read_table(str(path), columns=columns or None))
+            tables.append(pq.read_table(str(path), columns=columns or None, filters=filters))
         except DatasetError:
             raise
         except (pa.ArrowException, OSError) as error:
@@ -506,10 +520,10 @@ def read_episode_rows(root: Path) -> list[dict]:
 
 def _episode_frames(root: Path, info: dict, row: dict, columns: list[str]) -> dict[str, np.ndarray]:
     """The per-frame `columns` of one episode (rows of its data file with its episode_index, in frame order)."""
-    pa, _, pc = _pyarrow()
+    pa = _pyarrow()[0]
     relative = info["data_path"].format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
-    table = _read_parquets(root, [relative], [*columns, "episode_index", "frame_index"], "the data files")
-    table = table.filter(pc.equal(table.column("episode_index"), row["episode_index"]))
+    table = _read_parquets(root, [relative], [*columns, "episode_index", "frame_index"], "the data files",
+                           filters=[("episode_index", "==", row["episode_index"])])
     where = f"{Path(root) / relative}: episode {row['episode_index']}"
     frame_index = numpy_column(table, "frame_index", where)
     if len(frame_index) != row["length"] or not np.array_equal(np.sort(frame_index), np.arange(row["length"])):
@@ -533,17 +547,15 @@ def _camera_frames(root: Path, info: dict, row: dict, key: str, frames: dict) ->
                       f"episode {row['episode_index']}, feature {key!r}")
 
 
-def _task_names(root: Path) -> list[str]:
-    path = Path(root) / TASKS_PATH
-    if not path.is_file():
-        return []
-    table = _read_parquets(root, [TASKS_PATH], [], "the tasks")
-    column = "task" if "task" in table.column_names else "__index_level_0__"
-    if column not in table.column_names:
-        raise DatasetError(f"{path}: no task column (columns: {table.column_names})")
-    order = np.argsort(numpy_column(table, "task_index", str(path))) if "task_index" in table.column_names else None
-    names = table.column(column).to_pylist()
-    return [names[i] for i in order] if order is not None else names
+def _task(rows: list[dict], options: ImportOptions, root: Path) -> str:
+    """The one task of the imported dataset: --task, or the one every episode row names."""
+    tasks = sorted({task for row in rows for task in (row.get("tasks") or [])})
+    if options.task:
+        return options.task
+    if len(tasks) != 1:
+        raise DatasetError(f"{root / 'meta/episodes'}: the episodes name {len(tasks)} tasks {tasks[:5]}; a dataset "
+                           "of ours holds one: pass --task NAME to import them under one name")
+    return tasks[0]
 
 
 def import_lerobot(root: Path, out: Path, options: ImportOptions | None = None) -> dict:
@@ -645,15 +657,16 @@ def _import_foreign(root: Path, out: Path, info: dict, rows: list[dict], options
     low = steps.min(0).tolist()[:len(RELATIVE_ACTIONS)] + [0.0] * (dims - len(RELATIVE_ACTIONS))
     high = steps.max(0).tolist()[:len(RELATIVE_ACTIONS)] + [1.0] * (dims - len(RELATIVE_ACTIONS))
     size = options.image_size or int(min(_image_size(camera, options.image_key, str(info_path))))
-    tasks = _task_names(root)
     metadata = {
-        "task": options.task or (tasks[0] if tasks else root.name), "setting": "in_domain",
+        "task": _task(rows, options, root), "setting": "in_domain",
         "source": {"kind": "real", "format": "LeRobot v3.0", "root": str(root), "robot_type": info.get("robot_type"),
                    "fps": info["fps"], "features": {"image": options.image_key, "tactile": options.tactile_key,
                                                     "action": options.action_key, "mask": options.mask,
                                                     "success": options.success_key},
                    "action_convention": options.action_convention, "tactile_baseline": options.tactile_baseline,
-                   "success": "from " + options.success_key if options.success_key else "assumed (demonstrations)"},
+                   "success": "from " + options.success_key if options.success_key else "assumed (demonstrations)",
+                   "features_not_imported": sorted(set(info["features"]) - set(columns) - {options.image_key}
+                                                   - set(LEROBOT_INDEX_FEATURES))},
         "control_hz": float(info["fps"]), "image_size": size, "wrist_intrinsics": None,
         "action_names": ["dx", "dy", "dz", "dyaw", "gripper"][:dims],
         "action_units": ["m", "m", "m", "rad", "0 open .. 1 closed"][:dims],
