@@ -62,8 +62,8 @@ from vital_jax.data.format import (MASK_FIELDS, DatasetWriter, iter_episodes, re
 from vital_jax.data.masks import binary_masks, chroma_key_mask
 from vital_jax.data.stats import RunningStats
 from vital_jax.images import square_resize
-from vital_jax.spaces import (BASELINE_READINGS, RELATIVE_ACTIONS, TACTILE_CHIPS, TACTILE_DIM, TOUCH_MEMORY_NAMES,
-                              episode_touch_memory, tactile_baseline)
+from vital_jax.spaces import (BASELINE_READINGS, GRIPPER_RANGE, RELATIVE_ACTIONS, TACTILE_CHIPS, TACTILE_DIM,
+                              TOUCH_MEMORY_NAMES, action_spec, episode_touch_memory, tactile_baseline)
 
 CODEBASE_VERSION = "v3.0"
 INFO_PATH = "meta/info.json"
@@ -284,7 +284,8 @@ def _task_table(tasks: list[str]):
 def _feature(key: str, values: np.ndarray, metadata: dict) -> dict:
     """A LeRobot feature spec for per-frame values (T, ...): dtype, shape (scalars are (1,)), names; simulator
     state also keeps its own per-frame shape (info.vital_shape), since (T,) and (T, 1) both become (1,)."""
-    feature = {"dtype": str(values.dtype), "shape": list(values.shape[1:]) or [1], "names": _names(key, values, metadata)}
+    feature = {"dtype": str(values.dtype), "shape": list(values.shape[1:]) or [1],
+               "names": _names(key, values, metadata)}
     if key.startswith(PRIVILEGED_PREFIX):
         feature["info"] = {"vital_shape": list(values.shape[1:])}
     return feature
@@ -615,49 +616,55 @@ def _image_size(feature: dict, key: str, where: str) -> tuple[int, int]:
     return tuple(shape[1:]) if names[:1] == ["channels"] or (shape[2] != 3) else tuple(shape[:2])
 
 
-def _import_foreign(root: Path, out: Path, info: dict, rows: list[dict], options: ImportOptions) -> dict:
+def _foreign_columns(info: dict, root: Path, options: ImportOptions) -> tuple[list[str], str | None]:
+    """(the per-frame parquet columns a foreign import reads, the mask feature or None), after checking that
+    every named feature exists and the actions' convention and shape are ones we convert."""
     info_path = root / INFO_PATH
     if options.action_convention is None:
         raise DatasetError(f"{root}: not an export of ours (no {VITAL_METADATA_PATH}): say what the action "
                            f"feature {options.action_key!r} holds with --action-convention (accepted: "
                            f"{sorted(ACTION_CONVENTIONS)}: {ACTION_CONVENTIONS['vital']})")
+    if options.mask is None:
+        raise DatasetError(f"{root}: say where the task-relevant pixels come from with --mask: a uint8 feature "
+                           "(H, W), 'chroma' (a green screen) or 'all' (no augmentation)")
     action = _feature_of(info, options.action_key, root, "actions")
     if list(action.get("shape", [])) not in ([len(RELATIVE_ACTIONS)], [len(RELATIVE_ACTIONS) + 1]):
         raise DatasetError(f"{info_path}: feature {options.action_key!r} has shape {action.get('shape')}; the "
                            f"'vital' convention is {list(RELATIVE_ACTIONS)} (+ gripper): (4,) or (5,)")
-    tactile = _feature_of(info, options.tactile_key, root, "tactile readings")
+    _feature_of(info, options.tactile_key, root, "tactile readings")
     camera = _feature_of(info, options.image_key, root, "wrist camera")
     if camera.get("dtype") not in ("video", "image"):
         raise DatasetError(f"{info_path}: feature {options.image_key!r} is {camera.get('dtype')}, not a video or "
                            "image feature")
-    mask_key = options.mask if options.mask not in (None, "chroma", "all") else None
-    if options.mask is None:
-        raise DatasetError(f"{root}: say where the task-relevant pixels come from with --mask: a uint8 feature "
-                           "(H, W), 'chroma' (a green screen) or 'all' (no augmentation)")
+    mask_key = None if options.mask in ("chroma", "all") else options.mask
     for key, role in ((mask_key, "mask"), (options.success_key, "success flags")):
         if key is not None:
             _feature_of(info, key, root, role)
     columns = [options.action_key, options.tactile_key, "timestamp"] + [k for k in (mask_key, options.success_key) if k]
-    if camera["dtype"] == "image":
-        columns.append(options.image_key)
-    episodes = []
-    for row in rows:
-        frames = _episode_frames(root, info, row, columns)
-        where = f"{root}: episode {row['episode_index']}"
-        readings = frames[options.tactile_key].astype(np.float32).reshape(row["length"], -1)
-        baseline = (tactile_baseline(readings[:BASELINE_READINGS]) if options.tactile_baseline == "first"
-                    else np.zeros(readings.shape[1], np.float32)).astype(np.float32)
-        success = bool(np.any(frames[options.success_key])) if options.success_key else True
-        timestamps = frames["timestamp"].astype(np.float64).reshape(-1)
-        episodes.append((row, frames, {"actions": frames[options.action_key].astype(np.float32),
-                                       "tactile": readings - baseline, "tactile_baseline": baseline,
-                                       "timestamps": timestamps - timestamps[0], "success": success}, where))
-    steps = np.concatenate([e[2]["actions"] for e in episodes])
-    dims = steps.shape[1]
-    low = steps.min(0).tolist()[:len(RELATIVE_ACTIONS)] + [0.0] * (dims - len(RELATIVE_ACTIONS))
-    high = steps.max(0).tolist()[:len(RELATIVE_ACTIONS)] + [1.0] * (dims - len(RELATIVE_ACTIONS))
-    size = options.image_size or int(min(_image_size(camera, options.image_key, str(info_path))))
-    metadata = {
+    return columns + ([options.image_key] if camera["dtype"] == "image" else []), mask_key
+
+
+def _foreign_signals(frames: dict[str, np.ndarray], length: int, options: ImportOptions) -> dict:
+    """Actions, tactile (baseline subtracted as `options` says), timestamps (s from the first frame) and success
+    of one foreign episode, from its parquet columns."""
+    readings = frames[options.tactile_key].astype(np.float32).reshape(length, -1)
+    baseline = (tactile_baseline(readings[:BASELINE_READINGS]) if options.tactile_baseline == "first"
+                else np.zeros(readings.shape[1])).astype(np.float32)
+    timestamps = frames["timestamp"].astype(np.float64).reshape(-1)
+    return {"actions": frames[options.action_key].astype(np.float32), "tactile": readings - baseline,
+            "tactile_baseline": baseline, "timestamps": timestamps - timestamps[0],
+            "success": bool(np.any(frames[options.success_key])) if options.success_key else True}
+
+
+def _foreign_metadata(root: Path, info: dict, rows: list[dict], options: ImportOptions, columns: list[str],
+                      actions: np.ndarray, tactile_dim: int) -> dict:
+    """Our metadata for a foreign recording: what it was read from and how, the action spec with the limits the
+    recording reaches (`actions`, every step), the tactile and mask specs."""
+    dims, relative = actions.shape[1], len(RELATIVE_ACTIONS)
+    camera = info["features"][options.image_key]
+    size = options.image_size or int(min(_image_size(camera, options.image_key, str(root / INFO_PATH))))
+    baseline = "subtracted" if options.tactile_baseline == "first" else "as is"
+    return {
         "task": _task(rows, options, root), "setting": "in_domain",
         "source": {"kind": "real", "format": "LeRobot v3.0", "root": str(root), "robot_type": info.get("robot_type"),
                    "fps": info["fps"], "features": {"image": options.image_key, "tactile": options.tactile_key,
@@ -667,28 +674,36 @@ def _import_foreign(root: Path, out: Path, info: dict, rows: list[dict], options
                    "success": "from " + options.success_key if options.success_key else "assumed (demonstrations)",
                    "features_not_imported": sorted(set(info["features"]) - set(columns) - {options.image_key}
                                                    - set(LEROBOT_INDEX_FEATURES))},
-        "control_hz": float(info["fps"]), "image_size": size, "wrist_intrinsics": None,
-        "action_names": ["dx", "dy", "dz", "dyaw", "gripper"][:dims],
-        "action_units": ["m", "m", "m", "rad", "0 open .. 1 closed"][:dims],
-        "action_relative": [True] * len(RELATIVE_ACTIONS) + [False] * (dims - len(RELATIVE_ACTIONS)),
+        "control_hz": float(info["fps"]), "image_size": size, "wrist_intrinsics": None, **action_spec(dims),
         # The robot's limits are not in the recording: the extremes the demonstrations reach.
-        "action_low": low, "action_high": high,
-        "tactile_dim": int(np.prod(tactile.get("shape", [0]))),
-        "tactile_units": options.tactile_units or f"{options.tactile_key} as recorded, baseline "
-                                                  f"{'subtracted' if options.tactile_baseline == 'first' else 'as is'}",
+        "action_low": actions.min(0).tolist()[:relative] + [GRIPPER_RANGE[0]] * (dims - relative),
+        "action_high": actions.max(0).tolist()[:relative] + [GRIPPER_RANGE[1]] * (dims - relative),
+        "tactile_dim": tactile_dim,
+        "tactile_units": options.tactile_units or f"{options.tactile_key} as recorded, baseline {baseline}",
         "mask": {"kind": "binary", "source": options.mask}}
+
+
+def _import_foreign(root: Path, out: Path, info: dict, rows: list[dict], options: ImportOptions) -> dict:
+    """Someone else's recording, read through `options`: the low-dimensional signals of every episode first
+    (the action limits span them all), then the frames episode by episode."""
+    columns, mask_key = _foreign_columns(info, root, options)
+    episodes = []
+    for row in rows:
+        frames = _episode_frames(root, info, row, columns)
+        episodes.append((row, frames, _foreign_signals(frames, row["length"], options)))
+    actions = np.concatenate([signals["actions"] for _, _, signals in episodes])
+    metadata = _foreign_metadata(root, info, rows, options, columns, actions, episodes[0][2]["tactile"].shape[1])
+    size = metadata["image_size"]
     writer = DatasetWriter(out, metadata)
-    for row, frames, episode, where in episodes:
+    for row, frames, signals in episodes:
+        where = f"{root}: episode {row['episode_index']}"
         rgb = _camera_frames(root, info, row, options.image_key, frames)
         if rgb.ndim != 4 or rgb.shape[-1] != 3:
             raise DatasetError(f"{where}: feature {options.image_key!r} decodes to {rgb.shape}, not (T, H, W, 3)")
         rgb = np.ascontiguousarray(square_resize(rgb, size, cv2.INTER_AREA))
         if mask_key:
             masks = binary_masks(frames[mask_key], row["length"], size, f"{where}: feature {mask_key!r}")
-        elif options.mask == "chroma":
-            masks = chroma_key_mask(rgb)
         else:
-            masks = np.ones(rgb.shape[:3], np.uint8)
-        writer.add({**episode, "wrist_rgb": rgb, "wrist_mask": masks})
+            masks = chroma_key_mask(rgb) if options.mask == "chroma" else np.ones(rgb.shape[:3], np.uint8)
+        writer.add({**signals, "wrist_rgb": rgb, "wrist_mask": masks})
     return writer.close()
-
