@@ -367,6 +367,9 @@ def main() -> None:
     if args.plan:
         for job in jobs:
             print(f"{'done' if job.done() else 'todo'}  {job.name}")
+        todo = [j for j in jobs if not j.done()]
+        print(f"{len(todo)} of {len(jobs)} jobs to run, about {sum(j.estimate_s for j in todo) / 3600:.1f} h "
+              f"by the first estimate (the cpu preset on 2 cores)")
         return
     execute(jobs, args.out / "logs", log)
     rows = records(args.out, args.tasks, args.seeds, args.tables)
