@@ -118,8 +118,10 @@ $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed
 	@echo "report: $(RUN)/report.md  summary: $(RUN)/summary.json"
 
+# Two workers (pytest-xdist), each test file whole on one (its module fixtures compile once): the suite is
+# mostly single-threaded XLA compiles, which one process leaves the second core idle for.
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: install
 	$(PY) experiments/bench_env.py --task $(TASK) --json $(RUN)/bench_env.json

@@ -18,9 +18,12 @@ from vital_jax.envs.rollout import jit_rollout, split_episodes
 # The suite compiles the same program many times over: in new jit wrappers (a config that differs only in
 # its iteration count, a resumed run), and in the subprocesses of the CLI tests. JAX's persistent cache, in a
 # directory of this session (so a fresh clone starts empty), compiles each once. Executables with host
-# callbacks (the native backend's) are never written, so those still compile per process.
-_JIT_CACHE = tempfile.mkdtemp(prefix="vital_jax_jit_cache_")
-atexit.register(shutil.rmtree, _JIT_CACHE, ignore_errors=True)
+# callbacks (the native backend's) are never written, so those still compile per process. The suite's
+# pytest-xdist workers inherit the directory from the process that made it (and only that one removes it).
+_JIT_CACHE = os.environ.get("JAX_COMPILATION_CACHE_DIR", "")
+if "vital_jax_jit_cache_" not in _JIT_CACHE:
+    _JIT_CACHE = tempfile.mkdtemp(prefix="vital_jax_jit_cache_")
+    atexit.register(shutil.rmtree, _JIT_CACHE, ignore_errors=True)
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _JIT_CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
 jax.config.update("jax_compilation_cache_dir", _JIT_CACHE)

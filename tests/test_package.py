@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+import sysconfig
 import tomllib
 import zipfile
 from pathlib import Path
@@ -39,27 +40,32 @@ def wheel(tmp_path_factory) -> Path:
     return path
 
 
-def test_the_wheel_runs_from_outside_the_checkout(wheel, tmp_path):
-    site = tmp_path / "site"
-    with zipfile.ZipFile(wheel) as archive:  # a pure-Python wheel installs by unpacking
-        archive.extractall(site)
-        entry_points = archive.read(next(n for n in archive.namelist() if n.endswith("entry_points.txt"))).decode()
-    assert re.search(r"^vital = vital_jax\.cli:main$", entry_points, re.M)
+def test_the_wheel_installs_and_its_command_runs_from_outside_the_checkout(wheel, tmp_path):
+    """pip installs the wheel into a new venv (its dependencies borrowed from this one's site-packages by a
+    path, so nothing is downloaded and this checkout's editable install is not seen): the `vital` command
+    runs, and the MJCF it carries composes a world."""
+    fresh = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(fresh)], check=True)
+    (site,) = (fresh / "lib").glob("python3*/site-packages")
+    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(fresh / "bin" / "python"), "install", "-q",
+                    "--no-deps", str(wheel)], check=True, capture_output=True)
     assert sorted(p.name for p in (site / "vital_jax" / "assets").glob("*.xml")) == \
         sorted(p.name for p in (ROOT / "assets").glob("*.xml"))
-    script = (
-        "import vital_jax, vital_jax.envs.world as world\n"
-        "assert vital_jax.__file__.startswith(%r), vital_jax.__file__\n"
-        "from vital_jax.envs.tasks import make_task\n"
-        "model = world.build_model(make_task('usb').world)\n"
-        "print('bodies', model.nbody)\n"
-        "from vital_jax.cli import main\n"
-        "main(['subsample', '--help'])\n" % str(site))
-    environment = {**os.environ, "PYTHONPATH": str(site)}
-    result = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=environment, capture_output=True,
-                            text=True, timeout=300)
+    environment = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    result = subprocess.run([str(fresh / "bin" / "vital"), "subsample", "--help"], cwd=tmp_path, env=environment,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and "--hz" in result.stdout, result.stderr[-3000:]
+    script = ("import vital_jax, vital_jax.envs.world as world\n"
+              "from vital_jax.envs.tasks import make_task\n"
+              "print(vital_jax.__file__, world.build_model(make_task('usb').world).nbody)\n")
+    result = subprocess.run([str(fresh / "bin" / "python"), "-c", script], cwd=tmp_path, env=environment,
+                            capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert re.search(r"^bodies \d+$", result.stdout, re.M) and "--hz" in result.stdout
+    path, bodies = result.stdout.split()
+    from vital_jax.envs.tasks import make_task
+    from vital_jax.envs.world import build_model
+    assert Path(path).is_relative_to(site) and int(bodies) == build_model(make_task("usb").world).nbody
 
 
 def test_the_metadata_states_ranges_and_the_lock_falls_inside_them(wheel):

@@ -75,14 +75,16 @@ def _frozen(run_dir):
 
 
 def test_one_iteration_stores_the_env_transition_and_learns(runs):
-    """One iteration in the run's own worlds (the same env object: its compiled iteration is reused)."""
+    """One iteration in the run's own worlds: the same env object and the run's replay capacity, so the
+    iteration the resumed run compiled in this process is reused, not compiled again."""
     frozen, config = _frozen(runs.root / "rl")
     env = rl_env("pick", config, runs.rl_config.num_worlds)
     assert env.impl == "native"  # the cpu preset's backend for pick: the compiled iteration steps MuJoCo C
     carry = online.start(env, frozen, jax.random.PRNGKey(1))
     model = frozen.bc_config.model
     rl_state = residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim, model.action_dim)
-    learner = (rl_state, online.empty_replay(env, frozen, carry, capacity=4))
+    capacity = runs.learner[1].data["obs"].shape[0]  # the run's: 20 iterations
+    learner = (rl_state, online.empty_replay(env, frozen, carry, capacity))
     frozen, carry, learner = jax.device_put((frozen, carry, learner), jax.devices()[0])  # as train_rl commits them
     critic_before = jax.tree.map(np.asarray, rl_state.critic)
     start = jax.device_get(carry)  # the iteration donates its carry
@@ -103,7 +105,7 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     world = np.stack([np.cos(yaw) * step[:, 0] - np.sin(yaw) * step[:, 1],
                       np.sin(yaw) * step[:, 0] + np.cos(yaw) * step[:, 1], step[:, 2], step[:, 3]], axis=1)
     np.testing.assert_allclose(after.info["ee_target"] - start.env.info["ee_target"], world, atol=2e-7)
-    assert replay.data["obs"].shape == (4, env.num_worlds, frozen.rl_config.feature_copies, model.feature_dim)
+    assert replay.data["obs"].shape == (capacity, env.num_worlds, frozen.rl_config.feature_copies, model.feature_dim)
     assert float(metrics["reward"]) == pytest.approx(float(np.mean(after.reward)), rel=1e-6)
     moved = jax.tree.map(lambda a, b: not np.array_equal(a, b), critic_before, jax.device_get(learner[0].critic))
     assert all(jax.tree.leaves(moved)), "warm-up is 2 transitions: the critics learn in the first iteration"
