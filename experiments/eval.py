@@ -5,7 +5,8 @@ records (its training data's rate: 6 Hz for the pipeline's policies).
       [--worlds 25] [--seed 1000] [--no-ensemble] [--video DIR]
 
 The JSON holds task, method, setting, episodes, successes, success_rate (and the episode lengths).
---video writes a GIF per episode (the first --video-episodes) of the wrist view beside the tactile traces.
+--video writes an mp4 per episode (the first --video-episodes; a GIF without PyAV) of the wrist view beside the
+tactile traces.
 
 With --reach oracle|learned|molmo the episodes are reach-then-execute (`vital_jax.reach.execute`): localise the
 target in the third-person view, deproject, move to a start sampled above it, run the policy; the JSON adds
@@ -24,7 +25,7 @@ from vital_jax.data import write_json
 from vital_jax.envs import SETTINGS
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy
-from vital_jax.policy.video import write_episode_gif
+from vital_jax.policy.video import write_episode_video
 from vital_jax.reach.execute import evaluate_reach
 
 
@@ -42,7 +43,7 @@ def main() -> None:
                         help="execute the newest chunk's first action even if the BC config ensembles (BC runs; an RL "
                              "policy's base acts as it was trained)")
     parser.add_argument("--json", type=Path, default=None)
-    parser.add_argument("--video", type=Path, default=None, help="write GIFs of a few episodes here")
+    parser.add_argument("--video", type=Path, default=None, help="write videos (mp4) of a few episodes here")
     parser.add_argument("--video-episodes", type=int, default=3)
     parser.add_argument("--reach", default=None, choices=("oracle", "learned", "molmo"),
                         help="reach-then-execute with this localiser")
@@ -90,7 +91,7 @@ def main() -> None:
         log.info("wrote %s", args.json)
     if args.video:
         for index, episode in enumerate(result["episodes_data"][: args.video_episodes]):
-            path = write_episode_gif(args.video / f"{args.setting}_{index:02d}.gif", episode, env.config.control_hz)
+            path = write_episode_video(args.video / f"{args.setting}_{index:02d}", episode, env.config.control_hz)
             log.info("wrote %s", path)
 
 

@@ -109,10 +109,11 @@ def main() -> None:
     ablation = args.run / "ablation.md"  # written by experiments/ablation.py (make ablation)
     if ablation.is_file():
         lines += [ablation.read_text()]
-    videos = sorted((args.run / "video").glob("*.gif"))
-    if videos:
+    videos = sorted(p for p in (args.run / "video").glob("*") if p.suffix in (".mp4", ".gif"))
+    if videos:  # mp4 (eval.py with PyAV) is linked, a GIF (without it) shown inline
         lines += ["Rollouts of the final policy (wrist view | tactile traces):", ""]
-        lines += [f"![{v.stem}]({v.relative_to(args.run)})" for v in videos]
+        lines += [f"[{v.stem}]({v.relative_to(args.run)})" if v.suffix == ".mp4" else
+                  f"![{v.stem}]({v.relative_to(args.run)})" for v in videos]
     (args.run / "report.md").write_text("\n".join(lines) + "\n")
     log.info("wrote %s and %s", args.run / "report.md", args.run / "summary.json")
 

@@ -206,3 +206,27 @@ def test_scripts_convert_and_exit_naming_bad_input(exported, tmp_path, monkeypat
         script("lerobot_export.py", odd, "--out", tmp_path / "odd_lerobot")
     assert exit_info.value.code == 1
     assert "metadata.json: control_hz 7.5 is not a whole number" in caplog.text
+
+
+def test_episode_videos_are_mp4_with_pyav_and_gif_without(tmp_path, monkeypatch):
+    from PIL import Image
+
+    from vital_jax.policy import video
+
+    rng = np.random.default_rng(3)
+    episode = {"wrist_rgb": np.repeat(rng.integers(0, 256, (7, 1, 1, 3), dtype=np.uint8), 16, 1).repeat(16, 2),
+               "tactile": rng.normal(0, 50, (7, 15)).astype(np.float32)}
+    frames = video.episode_frames(episode)
+    assert frames.shape == (7, video.PANEL, 2 * video.PANEL, 3)
+    path = video.write_episode_video(tmp_path / "clip", episode, 6.0)
+    assert path.suffix == ".mp4"
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        decoded = np.stack([f.to_ndarray(format="rgb24") for f in container.decode(stream)])
+        assert float(stream.average_rate) == 6.0
+    # Flat colour tiles survive H.264 4:2:0 at crf 18 to a few levels; the traces' thin lines less so.
+    assert decoded.shape == frames.shape and np.abs(decoded[:, :, :video.PANEL].astype(int)
+                                                    - frames[:, :, :video.PANEL]).mean() < 3
+    monkeypatch.setattr(video.importlib.util, "find_spec", lambda name: None)  # as without PyAV
+    path = video.write_episode_video(tmp_path / "clip", episode, 6.0)
+    assert path.suffix == ".gif" and Image.open(path).n_frames == 7

@@ -1,7 +1,9 @@
-"""Episode videos: the wrist view beside the 15 tactile traces, as a GIF (OpenCV drawing, Pillow writing)."""
+"""Episode videos: the wrist view beside the 15 tactile traces, as an mp4 (H.264 through PyAV, the `lerobot`
+extra's video writer) or, without PyAV, a GIF (Pillow)."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import cv2
@@ -27,15 +29,32 @@ def _tactile_panel(tactile: np.ndarray, upto: int) -> np.ndarray:
     return panel
 
 
-def write_episode_gif(path: Path, episode: dict, control_hz: float) -> Path:
-    """Writes a GIF of `episode` (wrist_rgb uint8 (T, H, W, 3), tactile (T, 15)) at its control rate."""
-    from PIL import Image  # matplotlib's dependency; only video writing needs it
+def episode_frames(episode: dict) -> np.ndarray:
+    """uint8 (T, PANEL, 2 PANEL, 3): each step's wrist view (episode["wrist_rgb"] (T, H, W, 3)) beside the
+    tactile traces (episode["tactile"] (T, 15), µT) up to that step."""
+    return np.stack([np.concatenate([cv2.resize(episode["wrist_rgb"][t], (PANEL, PANEL),
+                                                interpolation=cv2.INTER_NEAREST),
+                                     _tactile_panel(episode["tactile"], t)], axis=1)
+                     for t in range(episode["wrist_rgb"].shape[0])])
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    frames = []
-    for t in range(episode["wrist_rgb"].shape[0]):
-        wrist = cv2.resize(episode["wrist_rgb"][t], (PANEL, PANEL), interpolation=cv2.INTER_NEAREST)
-        frames.append(Image.fromarray(np.concatenate([wrist, _tactile_panel(episode["tactile"], t)], axis=1)))
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / control_hz), loop=0)
+
+def write_episode_video(stem: Path, episode: dict, control_hz: float) -> Path:
+    """Writes `episode` at its control rate to stem.mp4 (H.264, yuv420p: what browsers play) when PyAV is
+    installed, else to stem.gif; returns the path written."""
+    frames, stem = episode_frames(episode), Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    if importlib.util.find_spec("av") is not None:
+        from vital_jax.data.lerobot import VideoOptions, VideoWriter
+
+        path = stem.with_suffix(".mp4")
+        writer = VideoWriter(path, frames.shape[1:3], int(round(control_hz)),
+                             VideoOptions(pix_fmt="yuv420p", crf=18, gop=int(round(control_hz))))
+        writer.add(frames)
+        writer.close()
+        return path
+    from PIL import Image  # matplotlib's dependency
+
+    path = stem.with_suffix(".gif")
+    images = [Image.fromarray(frame) for frame in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / control_hz), loop=0)
     return path
