@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from vital_jax import spaces
 from vital_jax.envs import Batched, env_preset, make_env
@@ -111,3 +112,32 @@ def test_auto_backend_is_native_except_where_c_is_unfaithful():
     with pytest.raises(ValueError, match="box-box"):
         resolve_impl("native", "card")
     assert set(NATIVE_UNSUITED) == {"card"}
+
+
+def test_native_renderer_gives_the_mjx_warp_images():
+    """The native backend renders from the host, each thread its slice of the worlds (NativeRenderer); its images
+    must be those of the MJX-Warp renderer as the other backends run it (refit_bvh + render_with_segmentation through
+    JAX) on the same poses, bit for bit: three worlds split unevenly over two threads, a scene setting (a textured
+    cover, distractors, the key light turned per world), the wrist and the third-person camera, depth on."""
+    worlds = 3
+    config = dataclasses.replace(env_preset("cpu"), impl="native", image_size=SIZE, third_person_size=SIZE,
+                                 render_depth=True)
+    env = make_env("usb", config, worlds, setting="scene")
+    data = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(5), worlds)).data
+    assert not np.allclose(np.asarray(data.light_xdir), env._rest.light_xdir, atol=1e-3), "the light is turned"
+    got = jax.device_get(jax.jit(env._renderer.render)(data))
+    context = mjx.create_render_context(mjm=env.mj_model, nworld=worlds, **env._render_options)
+
+    @jax.jit
+    def reference(data):
+        warp = env._to_render_data(data).tree_replace({"_impl.light_xpos": data.light_xpos,
+                                                         "_impl.light_xdir": data.light_xdir})
+        warp = mjx.refit_bvh(env.mjx_model, warp, context.pytree())
+        rgb, depth, seg, _ = mjx.render_with_segmentation(env.mjx_model, warp, context.pytree())
+        return rgb, depth, seg[..., 0]
+
+    want = jax.device_get(reference(data))
+    for name, a, b in zip(("rgb", "depth", "geom id"), got, want):
+        assert a.shape == b.shape and a.dtype == b.dtype, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert len(np.unique(got[2])) > 5  # the images show the scene, not a blank

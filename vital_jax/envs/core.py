@@ -34,7 +34,7 @@ from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
 wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
-from vital_jax.envs.native import NativePhysics
+from vital_jax.envs.native import NativePhysics, NativeRenderer
 from vital_jax.envs.settings import FAR_START, Setting, get_setting
 from vital_jax.envs.tasks import Task
 from vital_jax.envs.world import HIDDEN, build_model, fixture_bodies, semantic_table
@@ -198,19 +198,25 @@ class VisuotactileEnv:
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
             self.mjx_model = self.mjx_model.tree_replace(
                 {"opt._impl.warn_overflow": int(OverflowType.ALL) & ~int(OverflowType.ITERATIONS)})
-        # The renderer runs on Warp only: native's model above is already a Warp one, pure JAX needs its own.
-        self._render_model = mjx.put_model(m, impl="warp") if self.impl == "jax" else self.mjx_model
         # Observation prefix and image side of each rendered camera.
         self._cameras = {"hand/wrist": ("wrist", config.image_size)}
         if config.third_person_size > 0:
             self._cameras["third_person"] = ("third", config.third_person_size)
         active = [m.camera(i).name for i in range(m.ncam) if m.camera(i).name in self._cameras]  # model order
         sizes = [self._cameras[name][1] for name in active]
-        self._render_context = mjx.create_render_context(
-            mjm=m, nworld=num_worlds, cam_res=[(size, size) for size in sizes], use_textures=True, use_shadows=False,
-            render_rgb=True, render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
+        # The renderer's options (mujoco_warp.create_render_context's keywords), whichever backend calls it.
+        self._render_options = dict(
+            cam_res=[(size, size) for size in sizes], use_textures=True, use_shadows=False, render_rgb=True,
+            render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
             cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2])
-        warp_rc = mjx_render_context.get(self._render_context.pytree())
+        if self.native is not None:  # the same renderer from the host, over the physics' threads (native.py)
+            self._renderer = NativeRenderer(m, num_worlds, self.native.threads, **self._render_options)
+            warp_rc = self._renderer.contexts[0]
+        else:
+            # The renderer runs on Warp only: pure JAX needs a Warp model of its own.
+            self._render_model = mjx.put_model(m, impl="warp") if self.impl == "jax" else self.mjx_model
+            self._render_context = mjx.create_render_context(mjm=m, nworld=num_worlds, **self._render_options)
+            warp_rc = mjx_render_context.get(self._render_context.pytree())
         self._pixel_adr = {name: {kind: int(getattr(warp_rc, f"{kind}_adr").numpy()[active.index(name)])
                                   for kind in ("rgb", "seg", "depth")} for name in self._cameras}
 
@@ -442,20 +448,25 @@ class VisuotactileEnv:
         third-person camera (prefix `third_`): `_rgb` uint8 (B, H, W, 3), `_seg` int32 Semantic classes
         (B, H, W) and, with render_depth (always for the third-person camera), `_depth` float32 (B, H, W) in metres along the optical axis. The
         Warp renderer owns per-world buffers sized at construction, so it runs on the whole batch outside
-        `jax.vmap` (the `Batched` wrapper calls it).
+        `jax.vmap` (the `Batched` wrapper calls it); on native it runs from the host, over the physics' threads
+        (`native.NativeRenderer`: the same images).
         """
-        render_data = data if self.impl == "warp" else self._to_render_data(data)
-        rc = self._render_context.pytree()
-        render_data = mjx.refit_bvh(self._render_model, render_data, rc)
-        rgb, depth, seg, _ = mjx.render_with_segmentation(self._render_model, render_data, rc)
+        if self.native is not None:
+            rgb, depth, geom = self._renderer.render(data)
+        else:
+            render_data = data if self.impl == "warp" else self._to_render_data(data)
+            rc = self._render_context.pytree()
+            render_data = mjx.refit_bvh(self._render_model, render_data, rc)
+            rgb, depth, seg, _ = mjx.render_with_segmentation(self._render_model, render_data, rc)
+            geom = seg[..., 0]
         out = {}
         for camera, (prefix, size) in self._cameras.items():
             n, adr = size * size, self._pixel_adr[camera]
             packed = rgb[:, adr["rgb"]: adr["rgb"] + n].reshape(-1, size, size)
             out[f"{prefix}_rgb"] = jnp.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF],
                                              axis=-1).astype(jnp.uint8)
-            geom = seg[:, adr["seg"]: adr["seg"] + n, 0].reshape(-1, size, size)
-            out[f"{prefix}_seg"] = self._semantic[jnp.where(geom < 0, self.mj_model.ngeom, geom)]
+            geom_ids = geom[:, adr["seg"]: adr["seg"] + n].reshape(-1, size, size)
+            out[f"{prefix}_seg"] = self._semantic[jnp.where(geom_ids < 0, self.mj_model.ngeom, geom_ids)]
             if self.config.render_depth or prefix == "third":
                 out[f"{prefix}_depth"] = depth[:, adr["depth"]: adr["depth"] + n].reshape(-1, size, size)
         return out
@@ -463,7 +474,8 @@ class VisuotactileEnv:
     def _to_render_data(self, data: mjx.Data) -> mjx.Data:
         """A batch of Warp Data carrying the poses of a batch of pure-JAX Data (the renderer runs on Warp only).
 
-        The scene's lights hang from the world body, so their poses are the model's constants.
+        Pure-JAX Data holds no light poses, so the lights are drawn where they rest: on this backend a scene
+        setting's turned key light is not shown (MJX-Warp and native render it).
         """
         lights = {"light_xpos": jnp.asarray(self._rest.light_xpos), "light_xdir": jnp.asarray(self._rest.light_xdir)}
         fields = ("qpos", "xpos", "xmat", "xquat", "geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "site_xpos",

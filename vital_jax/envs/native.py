@@ -4,8 +4,9 @@ On a CPU the MJX backends run the insertion worlds 30-40x slower than the C engi
 "Throughput"). This module steps a batch of worlds with MuJoCo C on a pool of threads, one
 `jax.pure_callback` per control step for the whole batch (`vmap_method="broadcast_all"`: under the env's
 `jax.vmap` the callback receives every world at once), so the rollout, evaluation and online-RL loops stay
-single compiled programs; the tactile model, rewards, success and the Warp batch renderer read the returned
-poses exactly as they read MJX's.
+single compiled programs; the tactile model, rewards and success read the returned poses exactly as they read MJX's.
+`NativeRenderer` runs the MJX-Warp batch renderer on those poses from the host, each thread its slice of the worlds
+(Warp runs a CPU kernel on one core; called from here the cameras use every core, as the physics does).
 
 The env state stays pure: `NativeData` holds everything MuJoCo's step depends on (time, qpos, qvel, act,
 qacc_warmstart, ctrl, mocap poses) and the poses the env reads (body, geom, site and camera frames), with
@@ -31,11 +32,13 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import mujoco
+import mujoco.mjx.third_party.mujoco_warp as mjwarp
 import numpy as np
 from flax import struct
 
 STATE_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "mocap_pos", "mocap_quat")
-FRAME_FIELDS = ("xpos", "xquat", "xmat", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat", "cam_xpos", "cam_xmat")
+FRAME_FIELDS = ("xpos", "xquat", "xmat", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat", "cam_xpos", "cam_xmat",
+                "light_xpos", "light_xdir")
 FIELDS = STATE_FIELDS + FRAME_FIELDS
 
 
@@ -44,8 +47,9 @@ class NativeData:
     """One world's MuJoCo state and frames, as jax arrays (a batch: a leading axis on every leaf).
 
     Shapes as mjx.Data's: time (), qpos (nq,), qvel (nv,), act (na,), qacc_warmstart (nv,), ctrl (nu,),
-    mocap_pos (nmocap, 3), mocap_quat (nmocap, 4), xpos (nbody, 3), xquat (nbody, 4), xmat (nbody, 3, 3), and
-    geom_, site_, cam_ xpos (n, 3) / xmat (n, 3, 3)."""
+    mocap_pos (nmocap, 3), mocap_quat (nmocap, 4), xpos (nbody, 3), xquat (nbody, 4), xmat (nbody, 3, 3),
+    geom_, site_, cam_ xpos (n, 3) / xmat (n, 3, 3), and light_xpos / light_xdir (nlight, 3) (the key light hangs
+    from a mocap body that a scene setting turns)."""
 
     time: jax.Array
     qpos: jax.Array
@@ -64,6 +68,8 @@ class NativeData:
     site_xmat: jax.Array
     cam_xpos: jax.Array
     cam_xmat: jax.Array
+    light_xpos: jax.Array
+    light_xdir: jax.Array
 
     def where(self, done: jax.Array, other: NativeData) -> NativeData:
         """`other` where `done`, else self (mjx.Data.where's meaning)."""
@@ -75,6 +81,21 @@ def _shapes(model: mujoco.MjModel) -> dict[str, tuple[int, ...]]:
     data = mujoco.MjData(model)
     values = {f: np.asarray(getattr(data, f)) for f in FIELDS}
     return {f: (v.shape[0], 3, 3) if f.endswith("xmat") else v.shape for f, v in values.items()}
+
+
+def world_slices(worlds: int, threads: int) -> list[list[int]]:
+    """The world indices split into at most `threads` contiguous, non-empty slices (one a thread)."""
+    slices = [list(range(t * worlds // threads, (t + 1) * worlds // threads)) for t in range(threads)]
+    return [s for s in slices if s]
+
+
+def run_sliced(pool: concurrent.futures.ThreadPoolExecutor | None, work: Callable, slices: list) -> None:
+    """Calls work(slice) for every slice, one a thread of `pool` (inline without a pool or with one slice)."""
+    if pool is None or len(slices) < 2:
+        for s in slices:
+            work(s)
+    else:
+        list(pool.map(work, slices))
 
 
 class NativePhysics:
@@ -144,14 +165,7 @@ class NativePhysics:
     def _run(self, work: Callable[[list[int]], None], worlds: int) -> None:
         """Calls work(world indices) on contiguous slices of the worlds, one a thread (MuJoCo releases the GIL
         while it steps)."""
-        slices = [list(range(t * worlds // self.threads, (t + 1) * worlds // self.threads))
-                  for t in range(self.threads)]
-        slices = [s for s in slices if s]
-        if self._pool is None or len(slices) < 2:
-            for s in slices:
-                work(s)
-        else:
-            list(self._pool.map(work, slices))
+        run_sliced(self._pool, work, world_slices(worlds, self.threads))
 
     def _host_state(self, arrays) -> tuple[dict[str, np.ndarray], tuple[int, ...]]:
         """The state fields as float64 arrays with one leading world axis, and the batch shape."""
@@ -232,3 +246,68 @@ class NativePhysics:
 
         self._run(work, worlds)
         return (*(out[f].reshape(batch + self._shapes[f]) for f in FIELDS), out["target"].reshape(batch + (4,)))
+
+
+RENDER_INPUTS = ("geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "light_xpos", "light_xdir")
+
+
+class NativeRenderer:
+    """The MJX-Warp batch renderer (mujoco_warp's `refit_bvh` + `render`) on a batch of native worlds, from the host.
+
+    Warp runs a CPU kernel on one core, and the renderer is most of a camera step's cost (README, "Throughput"), so
+    here each of `threads` threads renders a contiguous slice of the `num_worlds` worlds in a render context of its
+    own (Warp releases the GIL while a kernel runs). Same kernels and options as `mjx.create_render_context` +
+    `mjx.render_with_segmentation`, so the same images; `context_options` are mujoco_warp.create_render_context's
+    keyword arguments. The poses come from NativeData (RENDER_INPUTS), one `jax.pure_callback` a batch."""
+
+    def __init__(self, model: mujoco.MjModel, num_worlds: int, threads: int, **context_options):
+        self.num_worlds = num_worlds
+        self._model = mjwarp.put_model(model)
+        self._slices = world_slices(num_worlds, threads)
+        rest = mujoco.MjData(model)
+        mujoco.mj_forward(model, rest)
+        self._datas = [mjwarp.put_data(model, rest, nworld=len(s)) for s in self._slices]
+        self.contexts = [mjwarp.create_render_context(model, nworld=len(s), **context_options)
+                         for s in self._slices]
+        self._pool = concurrent.futures.ThreadPoolExecutor(len(self._slices)) if len(self._slices) > 1 else None
+        self._lock = threading.Lock()
+        first = self.contexts[0]
+        self._widths = {"rgb": first.rgb_data.shape[1], "depth": first.depth_data.shape[1],
+                        "seg": first.seg_data.shape[1]}
+        for index in range(len(self._slices)):  # compile (or load) the kernels once, before threads share them
+            self._render_slice(index)
+
+    def render(self, data: NativeData) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """Renders a batch of `num_worlds` worlds (leading axis). Returns Warp's packed outputs over the active
+        cameras' pixels, one row a world: rgb uint32 (B, P_rgb) as 0xRRGGBB, depth float32 (B, P_depth) in metres
+        along the optical axis, and the geom id int32 (B, P_seg) seen by each pixel (-1: none)."""
+        batch = data.qpos.shape[:-1]
+        if batch != (self.num_worlds,):
+            raise ValueError(f"render: got worlds of batch shape {batch}, the renderer is built for "
+                             f"({self.num_worlds},)")
+        out = (jax.ShapeDtypeStruct(batch + (self._widths["rgb"],), jnp.uint32),
+               jax.ShapeDtypeStruct(batch + (self._widths["depth"],), jnp.float32),
+               jax.ShapeDtypeStruct(batch + (self._widths["seg"],), jnp.int32))
+        return jax.pure_callback(self._render_host, out, *(getattr(data, f) for f in RENDER_INPUTS))
+
+    def _render_slice(self, index: int) -> None:
+        mjwarp.refit_bvh(self._model, self._datas[index], self.contexts[index])
+        mjwarp.render(self._model, self._datas[index], self.contexts[index])
+
+    def _render_host(self, *poses):
+        with self._lock:
+            rgb = np.empty((self.num_worlds, self._widths["rgb"]), np.uint32)
+            depth = np.empty((self.num_worlds, self._widths["depth"]), np.float32)
+            seg = np.empty((self.num_worlds, self._widths["seg"]), np.int32)
+
+            def work(index):
+                worlds, d, rc = slice(self._slices[index][0], self._slices[index][-1] + 1), self._datas[index], \
+                    self.contexts[index]
+                for field, pose in zip(RENDER_INPUTS, poses):
+                    getattr(d, field).numpy()[...] = np.asarray(pose[worlds]).reshape(getattr(d, field).numpy().shape)
+                self._render_slice(index)
+                rgb[worlds], depth[worlds], seg[worlds] = (rc.rgb_data.numpy(), rc.depth_data.numpy(),
+                                                           rc.seg_data.numpy()[..., 0])
+
+            run_sliced(self._pool, work, list(range(len(self._slices))))
+            return rgb, depth, seg
