@@ -12,10 +12,14 @@ and reward only, so the gap to the rendered rows is the cost of rendering. Rows 
 the same MJCF in plain MuJoCo C, physics alone, with the same control sequence and no env around it (the
 ceiling the "native" backend is measured against): an `mujoco.mj_step` loop on one MjData, and
 `mujoco.rollout` over a batch of 64 with 2 threads. A "matmul" record gives this machine's
-fp32 peak (a 2048^3 jit-compiled matmul, best of a few) to quote the throughput against.
+fp32 peak (a 2048^3 jit-compiled matmul, best of a few) to quote the throughput against. Every record carries
+the 1-minute load average when it was taken (`load_1m`): this machine is shared, so compare rows of one run.
+
+With `--render-profile`, each native rendered row is followed by a "render profile" record: where one batched
+render's time goes (`render_profile`), as CPU time of one thread, which other jobs' load barely changes.
 
     experiments/bench_env.py --task usb --json runs/usb/bench_env.json [--batches 1 16 64]
-        [--resolutions 64 128] [--impls native warp jax] [--steps 50] [--control-hz 6]
+        [--resolutions 64 128] [--impls native warp jax] [--steps 50] [--control-hz 6] [--render-profile]
 """
 
 from __future__ import annotations
@@ -32,12 +36,14 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import mujoco
+import mujoco.mjx.third_party.mujoco_warp as mjwarp
 import mujoco.rollout
 import numpy as np
 
 from common import MATMUL_SIZE, matmul_gflops, timed
 
 from vital_jax.envs import TASKS, Batched, env_preset, make_env
+from vital_jax.envs.native import RENDER_INPUTS
 
 DOWN = 0.002  # m per control step (12 mm/s at 6 Hz): over 50 steps the plug reaches the hub and touches it
 NATIVE_BATCH, NATIVE_THREADS = 64, 2
@@ -106,7 +112,56 @@ def bench_mujoco_c(env, state, num_steps: int) -> list[dict]:
              "steps_per_s": NATIVE_BATCH * num_steps / rollout_s, "threads": NATIVE_THREADS}]
 
 
+def render_profile(env, state, repeats: int = 5) -> dict:
+    """Where one batched render of the wrist camera goes, with the env's render options: the CPU time of one
+    thread (ms, median of `repeats`) for mujoco_warp's BVH refit, the ray cast alone (a context that renders only
+    the segmentation: one ray a pixel, no shading), the whole render (ray cast and shading), and the whole render
+    without the specular term, over all env.num_worlds worlds on one core; plus what the renderer sees: the geoms
+    in its BVH, lights, shadows, textures, and each geom's share of the wrist pixels."""
+    m, n = env.mj_model, env.num_worlds
+    model, data = mjwarp.put_model(m), mjwarp.put_data(m, env._rest, nworld=n)
+    for field in RENDER_INPUTS:
+        target = getattr(data, field).numpy()
+        target[...] = np.asarray(getattr(state.data, field)).reshape(target.shape)
+    options = env.render_options
+    contexts = {"render": options, "ray_cast": {**options, "render_rgb": False},
+                "render_no_specular": {**options, "enable_specular": False}}
+    contexts = {name: mjwarp.create_render_context(m, nworld=n, **kw) for name, kw in contexts.items()}
+
+    def cpu_ms(fn) -> float:
+        fn()  # compiles (or loads) the kernels
+        times = []
+        for _ in range(repeats):
+            start = time.thread_time()
+            fn()
+            times.append(time.thread_time() - start)
+        return 1e3 * float(np.median(times))
+
+    record = {"refit_cpu_ms": cpu_ms(lambda: mjwarp.refit_bvh(model, data, contexts["render"]))}
+    for name, rc in contexts.items():
+        record[f"{name}_cpu_ms"] = cpu_ms(lambda: (mjwarp.refit_bvh(model, data, rc), mjwarp.render(model, data, rc)))
+    record["shading_cpu_ms"] = record["render_cpu_ms"] - record["ray_cast_cpu_ms"]
+    record["specular_cpu_ms"] = record["render_cpu_ms"] - record["render_no_specular_cpu_ms"]
+    full = contexts["render"]
+    wrist = int(full.seg_adr.numpy()[[m.camera(i).name for i in range(m.ncam)
+                                      if options["cam_active"][i]].index("hand/wrist")])
+    size = env.config.image_size
+    geoms = full.seg_data.numpy()[:, wrist: wrist + size * size, 0]
+    share = np.bincount(geoms.ravel() + 1, minlength=m.ngeom + 1) / geoms.size
+    record["wrist_pixel_share"] = {("none" if g < 0 else m.geom(g).name): float(share[g + 1])
+                                   for g in range(-1, m.ngeom)}
+    record.update(bvh_geoms=int(full.bvh_ngeom), lights=int(m.nlight), shadows=bool(options["use_shadows"]),
+                  textures=int(m.ntex))
+    return {"backend": env.impl, "mode": "render profile", "batch": n, "resolution": size, "compile_s": None,
+            "steps_per_s": None, **record}
+
+
 def print_row(r: dict) -> None:
+    if r["mode"] == "render profile":
+        print(f"{r['backend']:>7} {'profile':>13} {r['batch']:>6} {r['resolution']:>5}   CPU ms of one thread: "
+              f"refit {r['refit_cpu_ms']:.1f}, ray cast {r['ray_cast_cpu_ms']:.1f}, shading {r['shading_cpu_ms']:.1f} "
+              f"(specular {r['specular_cpu_ms']:.1f}), whole render {r['render_cpu_ms']:.1f}", flush=True)
+        return
     compile_s = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
     print(f"{r['backend']:>7} {r['mode']:>13} {r['batch']:>6} {r['resolution']:>5} {r['steps_per_s']:>12.1f} "
           f"{compile_s:>10}", flush=True)
@@ -122,6 +177,8 @@ def main():
                         choices=["native", "warp", "jax"])
     parser.add_argument("--steps", type=int, default=50, help="timed control steps per configuration")
     parser.add_argument("--control-hz", type=float, default=6.0)
+    parser.add_argument("--render-profile", action="store_true",
+                        help="after each native rendered row, record where a batched render's time goes")
     args = parser.parse_args()
 
     device = jax.devices()[0]
@@ -131,7 +188,7 @@ def main():
     records = []
 
     def add(record: dict, substeps: int) -> None:
-        records.append({**record, **common, "physics_steps_per_control_step": substeps})
+        records.append({**record, **common, "physics_steps_per_control_step": substeps, "load_1m": os.getloadavg()[0]})
         print_row(record)
 
     print(f"{'backend':>7} {'mode':>13} {'batch':>6} {'res':>5} {'steps_per_s':>12} {'compile_s':>10}")
@@ -143,6 +200,8 @@ def main():
                 env = make_env(args.task, config, batch)
                 state, record = bench_mjx(env, args.steps, render=res > 0)
                 add(record, env.substeps)
+                if args.render_profile and res > 0 and env.impl == "native":
+                    add(render_profile(env, state), env.substeps)
                 if not any(r["backend"] == "mujoco_c" for r in records):
                     for reference in bench_mujoco_c(env, state, args.steps):
                         add(reference, env.substeps)
@@ -151,7 +210,8 @@ def main():
                 jax.clear_caches()
 
     gflops = matmul_gflops()
-    records.append({"backend": "matmul", "gflops": gflops, "size": MATMUL_SIZE, "dtype": "float32", **common})
+    records.append({"backend": "matmul", "gflops": gflops, "size": MATMUL_SIZE, "dtype": "float32", **common,
+                    "load_1m": os.getloadavg()[0]})
     print(f"fp32 {MATMUL_SIZE}^3 matmul: {gflops:.1f} GFLOP/s on {device.device_kind} ({os.cpu_count()} CPUs)")
 
     out = Path(args.json)

@@ -126,7 +126,7 @@ def test_native_renderer_gives_the_mjx_warp_images():
     data = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(5), worlds)).data
     assert not np.allclose(np.asarray(data.light_xdir), env._rest.light_xdir, atol=1e-3), "the light is turned"
     got = jax.device_get(jax.jit(env._renderer.render)(data))
-    context = mjx.create_render_context(mjm=env.mj_model, nworld=worlds, **env._render_options)
+    context = mjx.create_render_context(mjm=env.mj_model, nworld=worlds, **env.render_options)
 
     @jax.jit
     def reference(data):

@@ -204,18 +204,21 @@ class VisuotactileEnv:
             self._cameras["third_person"] = ("third", config.third_person_size)
         active = [m.camera(i).name for i in range(m.ncam) if m.camera(i).name in self._cameras]  # model order
         sizes = [self._cameras[name][1] for name in active]
-        # The renderer's options (mujoco_warp.create_render_context's keywords), whichever backend calls it.
-        self._render_options = dict(
+        # The renderer's options (mujoco_warp.create_render_context's keywords), whichever backend calls it. The
+        # emission and per-light ambient terms are compiled in only when a material glows or a light has an
+        # ambient colour: both are zero in these worlds, so dropping them changes no pixel.
+        self.render_options = dict(
             cam_res=[(size, size) for size in sizes], use_textures=True, use_shadows=False, render_rgb=True,
             render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
-            cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2])
+            cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2],
+            enable_emission=bool(np.any(m.mat_emission > 0)), enable_per_light_ambient=bool(np.any(m.light_ambient > 0)))
         if self.native is not None:  # the same renderer from the host, over the physics' threads (native.py)
-            self._renderer = NativeRenderer(m, num_worlds, self.native.threads, **self._render_options)
+            self._renderer = NativeRenderer(m, num_worlds, self.native.threads, **self.render_options)
             warp_rc = self._renderer.contexts[0]
         else:
             # The renderer runs on Warp only: pure JAX needs a Warp model of its own.
             self._render_model = mjx.put_model(m, impl="warp") if self.impl == "jax" else self.mjx_model
-            self._render_context = mjx.create_render_context(mjm=m, nworld=num_worlds, **self._render_options)
+            self._render_context = mjx.create_render_context(mjm=m, nworld=num_worlds, **self.render_options)
             warp_rc = mjx_render_context.get(self._render_context.pytree())
         self._pixel_adr = {name: {kind: int(getattr(warp_rc, f"{kind}_adr").numpy()[active.index(name)])
                                   for kind in ("rgb", "seg", "depth")} for name in self._cameras}
