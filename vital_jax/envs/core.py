@@ -211,7 +211,8 @@ class VisuotactileEnv:
             cam_res=[(size, size) for size in sizes], use_textures=True, use_shadows=False, render_rgb=True,
             render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
             cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2],
-            enable_emission=bool(np.any(m.mat_emission > 0)), enable_per_light_ambient=bool(np.any(m.light_ambient > 0)))
+            enable_emission=bool(np.any(m.mat_emission > 0)),
+            enable_per_light_ambient=bool(np.any(m.light_ambient > 0)))
         if self.native is not None:  # the same renderer from the host, over the physics' threads (native.py)
             self._renderer = NativeRenderer(m, num_worlds, self.native.threads, **self.render_options)
             warp_rc = self._renderer.contexts[0]

@@ -301,13 +301,14 @@ class NativeRenderer:
             seg = np.empty((self.num_worlds, self._widths["seg"]), np.int32)
 
             def work(index):
-                worlds, d, rc = slice(self._slices[index][0], self._slices[index][-1] + 1), self._datas[index], \
-                    self.contexts[index]
+                worlds = slice(self._slices[index][0], self._slices[index][-1] + 1)
+                d, rc = self._datas[index], self.contexts[index]
                 for field, pose in zip(RENDER_INPUTS, poses):
-                    getattr(d, field).numpy()[...] = np.asarray(pose[worlds]).reshape(getattr(d, field).numpy().shape)
+                    target = getattr(d, field).numpy()  # a view of the Warp array's host memory
+                    target[...] = np.asarray(pose[worlds]).reshape(target.shape)
                 self._render_slice(index)
-                rgb[worlds], depth[worlds], seg[worlds] = (rc.rgb_data.numpy(), rc.depth_data.numpy(),
-                                                           rc.seg_data.numpy()[..., 0])
+                rgb[worlds], depth[worlds] = rc.rgb_data.numpy(), rc.depth_data.numpy()
+                seg[worlds] = rc.seg_data.numpy()[..., 0]  # (geom id, object type) pairs: the id
 
             run_sliced(self._pool, work, list(range(len(self._slices))))
             return rgb, depth, seg
