@@ -3,7 +3,9 @@
   python experiments/export.py --run runs/usb/bc --out exports/usb
 
 Writes OUT/policy.json (config, observation and action specs with limits, normalisation, chunk, ensembling)
-OUT/base_params.npz and, for an RL run, OUT/residual_params.npz (named arrays, no pickle); load it with `vital_jax.deploy.Policy.load(OUT)`.
+OUT/base_params.npz and, for an RL run, OUT/residual_params.npz (named arrays, no pickle), the actor compiled
+ahead of time (OUT/act.jaxexport) and as an ONNX graph (OUT/act.onnx, with the `onnx` extra installed); load it
+with `vital_jax.deploy.Policy.load(OUT)`.
 """
 
 from __future__ import annotations
@@ -20,9 +22,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True, help="a BC or RL run directory (train_bc.py / train_rl.py --out)")
     parser.add_argument("--out", type=Path, required=True, help="the policy directory to write")
+    parser.add_argument("--onnx", action=argparse.BooleanOptionalAction, default=None,
+                        help="write act.onnx (default: when the onnx package is installed)")
     args = parser.parse_args()
     log = setup_logging()
-    path = export_run(args.run, args.out)
+    path = export_run(args.run, args.out, onnx=args.onnx)
     log.info("wrote %s", path.parent)
 
 

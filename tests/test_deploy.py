@@ -35,6 +35,7 @@ from vital_jax.deploy.aot import export_act
 from vital_jax.deploy.export import ResidualPart, export_policy, export_run
 from vital_jax.deploy.fakes import AnySkinDevice, FakeArm, FakeCamera, FakeClock
 from vital_jax.deploy.format import FORMAT_VERSION, flatten_params
+from vital_jax.deploy.onnx_act import export_onnx_act
 from vital_jax.deploy.hardware import AdapterTimeout, AnySkin, OpenCVCamera, XArm
 from vital_jax.deploy.loop import LoopConfig, Terminated, read_log, run_episode
 from vital_jax.envs import tactile as sim_tactile
@@ -127,6 +128,18 @@ def test_act_equals_the_simulator_evaluation_actor(policy, episode):
         np.testing.assert_array_equal(policy.act(np.concatenate([pad, big, pad], axis=1), delta + BASELINE), expected)
 
 
+def test_onnx_act_equals_the_simulator_evaluation_actor(run, policy, episode):
+    """The export's ONNX graph (vital_jax.deploy.onnx_act, run by onnxruntime) acts as the simulator's JAX actor
+    does, to 1e-5 (another convolution and matmul library: not bit for bit), and as the default runtime does."""
+    onnx_policy = Policy.load(run.export, runtime="onnx")
+    assert onnx_policy.runtime == "onnx" and policy.runtime != "onnx"
+    calibrate(onnx_policy)
+    got = np.stack([onnx_policy.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
+    assert got.dtype == np.float32 and got.shape == (STEPS, 5)
+    np.testing.assert_allclose(got, np.clip(episode.actions, policy.action_low, policy.action_high), atol=1e-5)
+    assert not np.allclose(got[0], got[1])
+
+
 def test_the_actors_act_as_the_config_ensembles(run, policy, episode):
     """The BC actor and the residual RL's base follow BCConfig.ensemble: off (the cpu preset), the newest
     chunk's first action (a reference actor built from bc_chunk alone); on, the temporal ensemble, which
@@ -197,16 +210,17 @@ def test_residual_export_acts_like_the_simulator_actor(run, policy, episode, tmp
                   ResidualPart(config_io.to_dict(rl_config), actor, np.asarray(frozen.offset_scale)))
     spec = json.loads((tmp_path / "policy.json").read_text())
     assert spec["parameters"] == {"base": "base_params.npz", "residual": "residual_params.npz",
-                                  "act": "act.jaxexport"}
+                                  "act": "act.jaxexport", "act_onnx": "act.onnx"}
     np.testing.assert_allclose(spec["residual"]["offset_scale"], 0.2 * np.asarray(stats["actions"]["max_abs"]),
                                rtol=1e-6)
-    loaded = Policy.load(tmp_path)
     expected = simulator_actions(residual_actor(config), (actor, frozen), episode.frames, episode.deltas,
-                                 loaded.action_low, loaded.action_high)
-    calibrate(loaded)
-    got = np.stack([loaded.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
-    np.testing.assert_allclose(got, np.clip(expected, loaded.action_low, loaded.action_high), atol=1e-6)
-    assert not np.allclose(got, np.clip(episode.actions, loaded.action_low, loaded.action_high))  # offset acts
+                                 policy.action_low, policy.action_high)
+    for runtime, atol in (("jax.export", 1e-6), ("onnx", 1e-5)):
+        loaded = Policy.load(tmp_path, runtime=runtime)
+        calibrate(loaded)
+        got = np.stack([loaded.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
+        np.testing.assert_allclose(got, np.clip(expected, loaded.action_low, loaded.action_high), atol=atol)
+        assert not np.allclose(got, np.clip(episode.actions, loaded.action_low, loaded.action_high))  # offset acts
 
 
 def _edited_copy(run, tmp_path, edit_spec=None, edit_arrays=None) -> Path:
@@ -293,6 +307,23 @@ def test_load_refuses_an_artefact_that_is_not_this_policys(run, tmp_path):
     (out / "act.jaxexport").write_bytes(other)
     with pytest.raises(ExportError, match="traced for"):
         Policy.load(out)
+    # The ONNX graph likewise; and a runtime the export lacks, or that does not exist, is refused by name.
+    (out / "act.onnx").write_bytes(b"not protobuf")
+    with pytest.raises(ExportError, match="not a readable ONNX artefact"):
+        Policy.load(out, runtime="onnx")
+    (out / "act.onnx").write_bytes(export_onnx_act(lambda params, obs, state: (obs["tactile"][:5] * params["w"][0],
+                                                                               state),
+                                                   {"w": np.zeros(3, np.float32)}, observation,
+                                                   {"buffer": np.zeros(2, np.float32)}))
+    with pytest.raises(ExportError, match=r"converted for 5 inputs, the policy has \d+; input 'params/0/params/"):
+        Policy.load(out, runtime="onnx")
+    spec = json.loads((out / "policy.json").read_text())
+    del spec["parameters"]["act_onnx"]
+    (out / "policy.json").write_text(json.dumps(spec))
+    with pytest.raises(ExportError, match="no onnx artefact .*parameters.act_onnx"):
+        Policy.load(out, runtime="onnx")
+    with pytest.raises(ValueError, match="runtime must be one of"):
+        Policy.load(out, runtime="tflite")
 
 
 def test_bad_input_never_returns_an_action(policy, episode):

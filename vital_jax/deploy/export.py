@@ -5,6 +5,8 @@ parameters in memory. Runs on the training machine: reading a run restores its O
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +21,11 @@ from vital_jax.data import Normaliser, write_json
 from vital_jax.deploy.aot import ACT_FILE, export_act, observation_example
 from vital_jax.deploy.format import (BASE_PARAMS, FORMAT_VERSION, POLICY_JSON, RESIDUAL_PARAMS, ExportError,
                                      save_params)
+from vital_jax.deploy.onnx_act import ONNX_FILE, OPSET, export_onnx_act
 from vital_jax.policy.ensemble import DEFAULT_M
 from vital_jax.policy.load import load_policy, make_actor
+
+log = logging.getLogger(__name__)
 
 ACTION_FIELDS = ("action_names", "action_units", "action_relative", "action_low", "action_high", "control_hz")
 
@@ -55,7 +60,8 @@ def action_spec(metadata: dict) -> dict:
 
 
 def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normaliser, actions: dict, task: str,
-                  residual: ResidualPart | None = None, source: dict | None = None) -> Path:
+                  residual: ResidualPart | None = None, source: dict | None = None, onnx: bool | None = None
+                  ) -> Path:
     """Writes a policy directory; returns the path of its policy.json.
 
     Args:
@@ -65,6 +71,8 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
       actions: `action_spec(...)` of the training data; its length must be the model's action_dim.
       residual: the residual part, if the policy has one.
       source: provenance, e.g. {"run": ..., "checkpoint_step": ...}.
+      onnx: also write the actor as an ONNX graph (act.onnx, `vital_jax.deploy.onnx_act`); None: when the
+        `onnx` package is installed (the `onnx` extra), logging that it is not.
     """
     c = config.model
     if len(actions["names"]) != c.action_dim:
@@ -119,13 +127,24 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
     spec["parameters"]["act"] = ACT_FILE
     spec["act"] = {"kind": "jax.export", "platforms": platforms, "jax_version": jax.__version__,
                    "inputs": "jax.tree.leaves((parameters, observation, ensemble state)); see vital_jax.deploy.aot"}
+    if onnx is None:
+        onnx = importlib.util.find_spec("onnx") is not None
+        if not onnx:
+            log.info("the onnx package is not installed: no %s written (pip install -e '.[onnx]')", ONNX_FILE)
+    if onnx:
+        (out_dir / ONNX_FILE).write_bytes(export_onnx_act(act, act_params, observation_example(c), init_policy(None)))
+        spec["parameters"]["act_onnx"] = ONNX_FILE
+        spec["act_onnx"] = {"kind": "onnx", "opset": OPSET, "runtime": "onnxruntime (CPU)",
+                            "inputs": "params/... (bound at load from the parameter files), observation/..., "
+                                      "state/... (the ensembling state); see vital_jax.deploy.onnx_act"}
     write_json(out_dir / POLICY_JSON, spec)
     return out_dir / POLICY_JSON
 
 
-def export_run(run_dir: Path, out_dir: Path) -> Path:
+def export_run(run_dir: Path, out_dir: Path, onnx: bool | None = None) -> Path:
     """Exports the latest checkpoint of a BC run, or of an RL run (train_rl.py: its BC base, frozen, plus the
-    residual actor and offset scale; for RLPD the base action is zero and the actor is the whole policy)."""
+    residual actor and offset scale; for RLPD the base action is zero and the actor is the whole policy).
+    `onnx` as in `export_policy`."""
     policy = load_policy(run_dir)
     residual_part = None
     if policy.rl_config is not None:
@@ -134,4 +153,4 @@ def export_run(run_dir: Path, out_dir: Path) -> Path:
                                      np.asarray(frozen.offset_scale))
     return export_policy(out_dir, policy.bc_config, policy.bc_params, jax.device_get(policy.normaliser),
                          action_spec(policy.dataset), policy.task, residual_part,
-                         source={"run": str(policy.run_dir), "checkpoint_step": policy.checkpoint_step})
+                         source={"run": str(policy.run_dir), "checkpoint_step": policy.checkpoint_step}, onnx=onnx)

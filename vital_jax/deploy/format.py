@@ -10,6 +10,8 @@
   DIR/residual_params.npz  the residual actor's parameters, only with a residual part
   DIR/act.jaxexport        the actor compiled ahead of time (`vital_jax.deploy.aot`; parameters.act names it,
                            optional: an export without it runs the actor traced at load)
+  DIR/act.onnx             the actor as an ONNX graph for onnxruntime (`vital_jax.deploy.onnx_act`;
+                           parameters.act_onnx names it, optional: written when the `onnx` extra is installed)
 
 Arrays are read with np.load(allow_pickle=False) and checked leaf by leaf against the shapes of the network
 the config builds, so loading needs neither Orbax, nor the optimiser state, nor the simulator. Writing is

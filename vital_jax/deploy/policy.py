@@ -21,8 +21,9 @@ What the bridge does at each `act`, in this order, before anything reaches the n
      `load_dataset` does to simulator frames (square already) when the model's size differs;
   4. runs the one jit-compiled step of the simulator evaluation's actor (`vital_jax.policy.load.make_actor`:
      `bc_actor`, i.e. `bc_chunk` -> `temporal_ensemble`; or, for an RL export, `residual_actor`: the same base
-     plus the residual offset) — from the export's ahead-of-time artefact when it has one
-     (`vital_jax.deploy.aot`) — with the ensembling buffer kept on the device between calls;
+     plus the residual offset) — through one of three runtimes (`RUNTIMES`): the export's ONNX graph run by
+     onnxruntime (`vital_jax.deploy.onnx_act`), its ahead-of-time jax.export artefact (`vital_jax.deploy.aot`),
+     or the actor traced and jit-compiled at load — with the ensembling buffer kept between calls;
   5. checks the action is finite and clips it to the exported per-step limits.
 A failed check raises an `UnsafeInput` (a ValueError) and leaves the ensembling state untouched.
 
@@ -35,6 +36,7 @@ before the first move, and `act` refuses (NotCalibrated) until it is set.
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 
@@ -48,10 +50,17 @@ from vital_jax.agents import bc, residual
 from vital_jax.data import Normaliser
 from vital_jax.deploy.aot import load_act, observation_example
 from vital_jax.deploy.format import ExportError, load_params, read_policy_json
+from vital_jax.deploy.onnx_act import load_onnx_act
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
 from vital_jax.images import square_resize
 from vital_jax.policy.load import make_actor
+
+# How `act` runs the network: the first of these an export holds is the default (README, "Deploying on the
+# robot": the measurement behind the order). "jit" needs no artefact: it traces the actor at load.
+RUNTIMES = ("jax.export", "onnx", "jit")
+# The policy.json parameters entry that names each runtime's artefact.
+ARTEFACTS = {"jax.export": "act", "onnx": "act_onnx"}
 
 
 class Policy:
@@ -63,10 +72,12 @@ class Policy:
       safety: the SafetyConfig in force.
       action_low, action_high: float32 (A,), the per-step limits every action is clipped to (data units:
         m, rad, 0..1 gripper, at `control_hz`).
+      runtime: what runs the network, one of `RUNTIMES`.
     """
 
     def __init__(self, spec: dict, config: bc.BCConfig, params, normaliser: Normaliser,
-                 safety: SafetyConfig | None = None, directory: Path | None = None, residual_actor_params=None):
+                 safety: SafetyConfig | None = None, directory: Path | None = None, residual_actor_params=None,
+                 runtime: str | None = None):
         self.spec, self.config, self.directory = spec, config, directory
         self.safety = safety or SafetyConfig()
         self.action_low = np.asarray(spec["action"]["low"], np.float32)
@@ -80,18 +91,41 @@ class Policy:
         if rl_config is not None and not np.allclose(np.asarray(params[1].offset_scale),
                                                      spec["residual"]["offset_scale"]):
             raise ExportError(f"{directory}: residual offset_scale disagrees with the normalisation statistics")
-        self._params = jax.device_put(params)
-        # The ahead-of-time artefact when the export has one (no Python model code traced here), else the actor.
-        artefact = spec["parameters"].get("act")
-        self._act = (load_act(directory / artefact, params, observation_example(config.model),
-                              self._init_ensemble(None)) if artefact and directory is not None else jax.jit(act))
+        self.runtime = self._choose_runtime(runtime)
+        self._step = self._load_step(act, params)
         self._image_repeats = RepeatDetector("camera", self.safety.max_identical, self.safety.stale_window)
         self._tactile_repeats = RepeatDetector("skin", self.safety.max_identical, self.safety.stale_window)
         self.reset()
 
+    def _choose_runtime(self, runtime: str | None) -> str:
+        """`runtime`, checked against what the export holds; None: the first of RUNTIMES it holds."""
+        held = [r for r in RUNTIMES if r == "jit" or (self.directory is not None
+                                                       and self.spec["parameters"].get(ARTEFACTS[r]))]
+        if runtime is None:
+            return held[0]
+        if runtime not in RUNTIMES:
+            raise ValueError(f"Policy: runtime must be one of {RUNTIMES}, got {runtime!r}")
+        if runtime not in held:
+            raise ExportError(f"{self.directory}: no {runtime} artefact (policy.json field "
+                              f"parameters.{ARTEFACTS[runtime]}); export it again, or choose one of {held}")
+        return runtime
+
+    def _load_step(self, act, params):
+        """`step(observation, ensemble) -> (action, ensemble)`: the actor on the policy's parameters, as
+        `self.runtime` runs it (no Python model code is traced for the two artefacts)."""
+        example = observation_example(self.config.model), self._init_ensemble(None)
+        if self.runtime == "onnx":
+            return load_onnx_act(self.directory / self.spec["parameters"][ARTEFACTS["onnx"]], params, *example)
+        if self.runtime == "jax.export":
+            act = load_act(self.directory / self.spec["parameters"][ARTEFACTS["jax.export"]], params, *example)
+        else:
+            act = jax.jit(act)
+        return functools.partial(act, jax.device_put(params))
+
     @classmethod
-    def load(cls, directory: Path, safety: SafetyConfig | None = None) -> "Policy":
-        """Reads an exported policy directory (`vital_jax.deploy.format`); ExportError names what is wrong."""
+    def load(cls, directory: Path, safety: SafetyConfig | None = None, runtime: str | None = None) -> "Policy":
+        """Reads an exported policy directory (`vital_jax.deploy.format`); ExportError names what is wrong.
+        `runtime`: one of RUNTIMES (default: the first the export holds)."""
         directory = Path(directory)
         spec = read_policy_json(directory)
         try:
@@ -108,7 +142,7 @@ class Policy:
             actor_template = jax.eval_shape(lambda: residual.init(jax.random.PRNGKey(0), rl_config, feature_dim,
                                                                   config.model.action_dim).actor)
             actor = load_params(directory / spec["parameters"]["residual"], actor_template)
-        return cls(spec, config, params, normaliser, safety, directory, actor)
+        return cls(spec, config, params, normaliser, safety, directory, actor, runtime)
 
     @property
     def control_hz(self) -> float:
@@ -132,7 +166,7 @@ class Policy:
         state as it is: the robot loop calls it before an episode, so no control step pays for compilation."""
         start = time.perf_counter()
         blank = {k: np.zeros(v.shape, v.dtype) for k, v in observation_example(self.config.model).items()}
-        jax.block_until_ready(self._act(self._params, blank, self._ensemble))
+        jax.block_until_ready(self._step(blank, self._ensemble))
         return time.perf_counter() - start
 
     def reset(self) -> None:
@@ -186,8 +220,7 @@ class Policy:
                                  f"{self.safety.max_tactile_magnitude:g} µT")
         wrist_rgb = square_resize(image[None], self.image_size, cv2.INTER_AREA)[0]
         touch = spaces.touch_memory_update(self._touch, delta, self._last_action).astype(np.float32)
-        action, ensemble = self._act(self._params, {"wrist_rgb": wrist_rgb, "tactile": delta, "touch": touch},
-                                     self._ensemble)
+        action, ensemble = self._step({"wrist_rgb": wrist_rgb, "tactile": delta, "touch": touch}, self._ensemble)
         action = np.asarray(action)
         if not np.all(np.isfinite(action)):
             raise SafetyStop(f"the policy produced a non-finite action {action.tolist()}; reset() before going on")
