@@ -3,11 +3,13 @@
   python experiments/bench_deploy.py --json runs/bench_deploy.json [--calls 300] [--presets cpu paper]
 
 For each preset it exports randomly initialised parameters (the timing does not depend on training), loads the
-export with `Policy.load` twice — running the ahead-of-time artefact (act "jax.export", the default) and, with
-the artefact's entry removed, the actor traced and jit-compiled at load (act "jit") — times the first `act`
-(compilation included: first_call_s; load_s is Policy.load itself), warms up, then times
+export with `Policy.load` once per runtime (`vital_jax.deploy.policy.RUNTIMES`: the ONNX graph run by
+onnxruntime, act "onnx"; the ahead-of-time jax.export artefact, act "jax.export"; the actor traced and
+jit-compiled at load, act "jit"), times the first `act` (compilation included: first_call_s; load_s is
+Policy.load itself), warms up, then times
 `calls` more `act` calls on fresh images at the training size and at a 480 x 640 camera frame (which adds the
-crop and resize). Each record: preset, input, image_size, p50_ms, p99_ms, mean_ms, max_ms, first_call_s,
+crop and resize). Each record: act (the runtime) and runtime_settings (its versions and, for onnxruntime, the
+session options), preset, input, image_size, p50_ms, p99_ms, mean_ms, max_ms, first_call_s,
 calls, gflop_per_act (XLA's count for the compiled step), the achieved GFLOP/s at the median and as a fraction
 of this run's measured peak (a 2048^3 float32 matmul), and the 1-minute load average, since other processes
 share the CPU.
@@ -33,6 +35,8 @@ from vital_jax.data import Normaliser
 from vital_jax.deploy import Policy
 from vital_jax.deploy.aot import observation_example
 from vital_jax.deploy.export import export_policy
+from vital_jax.deploy.onnx_act import INTRA_OP_THREADS
+from vital_jax.deploy.policy import RUNTIMES
 from vital_jax.models import compiled_cost
 from vital_jax.policy.visuotactile import bc_actor
 
@@ -55,7 +59,8 @@ def initialised_export(preset: str, directory: Path) -> Path:
     step = 0.01  # m or rad per step
     actions = {"names": ["dx", "dy", "dz", "dyaw"], "units": ["m", "m", "m", "rad"], "relative": [True] * 4,
                "low": [-step] * ACTION_DIM, "high": [step] * ACTION_DIM, "per_step_at_hz": 6.0, "frame": "EE"}
-    export_policy(directory, config, state.params, state.normaliser, actions, "bench", source={"bench": preset})
+    export_policy(directory, config, state.params, state.normaliser, actions, "bench", source={"bench": preset},
+                  onnx=True)
     return directory
 
 
@@ -89,36 +94,39 @@ def time_calls(policy: Policy, shape: tuple[int, int], calls: int, rng: np.rando
     frames = rng.integers(0, 256, (FRAMES,) + shape + (3,), dtype=np.uint8)
     readings = rng.normal(0.0, 2.0, (FRAMES, policy.tactile_dim)).astype(np.float32)
     policy.reset()
-    for reading in readings[:policy.baseline_readings]:
+    # Calibration readings apart from the cycled ones, and one cycle through warm-up and timing: the
+    # stale-sensor check refuses a reading that repeats one of the last few.
+    for reading in rng.normal(0.0, 2.0, (policy.baseline_readings, policy.tactile_dim)).astype(np.float32):
         policy.calibrate(reading)
     for i in range(WARM_UP_CALLS):
         policy.act(frames[i % FRAMES], readings[i % FRAMES])
     seconds = np.empty(calls)
-    for i in range(calls):
+    for i in range(WARM_UP_CALLS, WARM_UP_CALLS + calls):
         start = time.perf_counter()
         policy.act(frames[i % FRAMES], readings[i % FRAMES])
-        seconds[i] = time.perf_counter() - start
+        seconds[i - WARM_UP_CALLS] = time.perf_counter() - start
     return seconds
 
 
-def load_without_artefact(directory: Path) -> Policy:
-    """The export at `directory` loaded as if it had no ahead-of-time artefact (the actor jit-compiled here)."""
-    spec_path = directory / "policy.json"
-    spec = json.loads(spec_path.read_text())
-    del spec["parameters"]["act"]
-    spec_path.write_text(json.dumps(spec))
-    return Policy.load(directory)
+def runtime_settings(runtime: str) -> dict:
+    """What ran the network: versions, and onnxruntime's session options (vital_jax.deploy.onnx_act)."""
+    if runtime == "onnx":
+        import onnxruntime
+        return {"onnxruntime": onnxruntime.__version__, "intra_op_threads": INTRA_OP_THREADS,
+                "graph_optimization": "ORT_ENABLE_ALL", "execution_mode": "ORT_SEQUENTIAL", "allow_spinning": False}
+    return {"jax": jax.__version__, "backend": jax.default_backend()}
 
 
 def bench_preset(preset: str, calls: int, peak: float) -> list[dict]:
     records = []
     with tempfile.TemporaryDirectory() as tmp:
         directory = initialised_export(preset, Path(tmp))
-        for act in ("jax.export", "jit"):
+        for runtime in RUNTIMES:
             start = time.perf_counter()
-            policy = Policy.load(directory) if act == "jax.export" else load_without_artefact(directory)
+            policy = Policy.load(directory, runtime=runtime)
             load_s = time.perf_counter() - start
-            records += [{"act": act, "load_s": load_s, **r} for r in bench_policy(policy, preset, calls, peak)]
+            records += [{"act": runtime, "runtime_settings": runtime_settings(runtime), "load_s": load_s, **r}
+                        for r in bench_policy(policy, preset, calls, peak)]
     return records
 
 
@@ -156,11 +164,11 @@ def main() -> None:
     peak = matmul_peak_gflop_s()
     records = [record for preset in args.presets for record in bench_preset(preset, args.calls, peak)]
     print(f"matmul peak {peak:.0f} GFLOP/s")
-    print(f"{'preset':8} {'act':10} {'input':22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'first call s':>13} "
-          f"{'GFLOP':>6} {'of peak':>8} {'load':>6}")
+    print(f"{'preset':8} {'act':10} {'input':22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'load s':>7} "
+          f"{'first call s':>13} {'GFLOP':>6} {'of peak':>8} {'load':>6}")
     for r in records:
         print(f"{r['preset']:8} {r['act']:10} {r['input']:22} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.2f} "
-              f"{r['first_call_s']:13.2f} {r['gflop_per_act']:6.2f} {r['fraction_of_peak']:8.0%} "
+              f"{r['load_s']:7.2f} {r['first_call_s']:13.2f} {r['gflop_per_act']:6.2f} {r['fraction_of_peak']:8.0%} "
               f"{r['load_average_1min']:6.2f}")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(records, indent=2) + "\n")

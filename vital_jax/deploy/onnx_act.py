@@ -17,6 +17,14 @@ The actor needs about 35 primitives, each one or a few ONNX operators; the graph
 Layout: the jaxpr is NHWC (flax), ONNX convolutions and pooling are NCHW, so each convolution and pooling
 window is written between two Transposes; equations whose inputs are all constants (iota, the spatial-softmax
 grids, the causal mask) are evaluated here and stored as constants.
+
+Normalisation layers: flax's GroupNorm and LayerNorm trace to about 20 equations each, which onnxruntime would
+run as separate passes over the activations. While the actor is traced for export they are intercepted
+(`flax.linen.intercept_methods`) and traced as one equation each (`group_norm_p`, `layer_norm_p`), written as
+ONNX InstanceNormalization (over the groups) with the per-channel scale and bias, and LayerNormalization; their
+Transposes then meet the convolutions' and onnxruntime cancels them, so the ResNet runs NCHW. They compute the
+variance as the mean squared deviation where flax takes the mean square less the squared mean: equal to fp32
+rounding (the test holds the graph to the JAX actor at 1e-5).
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from typing import Callable
 import jax
 import jax.extend
 import numpy as np
+from flax import linen as nn
 
 from vital_jax.deploy.format import ExportError
 
@@ -35,6 +44,46 @@ OPSET = 18
 IR_VERSION = 10  # onnxruntime 1.31 reads IR versions up to 13; onnx 1.23 writes 14 unless told
 FOLD_LIMIT = 4096  # constant equations with outputs up to this many elements are evaluated at conversion
 INTRA_OP_THREADS = 2
+
+
+group_norm_p = jax.extend.core.Primitive("onnx_group_norm")  # (x NHWC, scale (C,), bias (C,)), groups, epsilon
+layer_norm_p = jax.extend.core.Primitive("onnx_layer_norm")  # (x (..., D), scale (D,), bias (D,)), epsilon
+for _primitive in (group_norm_p, layer_norm_p):
+    _primitive.def_abstract_eval(lambda x, scale, bias, **_: jax.core.ShapedArray(x.shape, x.dtype))
+
+
+def _norm_as_one_equation(next_fun, args, kwargs, context):
+    """A `flax.linen.intercept_methods` interceptor: GroupNorm (of NHWC maps) and LayerNorm (over the last
+    axis), with scale and bias and float32 inputs, as one equation each; any other call runs as flax has it."""
+    module = context.module
+    if context.method_name != "__call__" or not isinstance(module, (nn.GroupNorm, nn.LayerNorm)):
+        return next_fun(*args, **kwargs)
+    x = args[0] if args else None
+    common = (module.use_bias and module.use_scale and module.axis_name is None and not kwargs and len(args) == 1
+              and getattr(x, "dtype", None) == np.float32)
+    if isinstance(module, nn.GroupNorm) and common and x.ndim == 4 and module.group_size is None \
+            and module.reduction_axes is None and module.num_groups and x.shape[-1] % module.num_groups == 0:
+        params = module.variables["params"]
+        return group_norm_p.bind(x, params["scale"], params["bias"], groups=module.num_groups,
+                                 epsilon=float(module.epsilon))
+    if isinstance(module, nn.LayerNorm) and common and module.reduction_axes in (-1, (-1,)) \
+            and module.feature_axes in (-1, (-1,)):
+        params = module.variables["params"]
+        return layer_norm_p.bind(x, params["scale"], params["bias"], epsilon=float(module.epsilon))
+    return next_fun(*args, **kwargs)
+
+
+def _group_norm(g: "_Graph", eqn, x: str, scale, bias) -> str:
+    n, h, w, c = eqn.invars[0].aval.shape
+    groups = eqn.params["groups"]
+    grouped = g.node("Reshape", [_to_nchw(g, x), g.ints([n, groups, -1])])
+    normalised = g.node("InstanceNormalization", [grouped, np.ones(groups, np.float32),
+                                                  np.zeros(groups, np.float32)], epsilon=eqn.params["epsilon"])
+    per_channel = g.ints([c, 1, 1])
+    y = g.node("Add", [g.node("Mul", [g.node("Reshape", [normalised, g.ints([n, c, h, w])]),
+                                      g.node("Reshape", [scale, per_channel])]),
+                       g.node("Reshape", [bias, per_channel])])
+    return _to_nhwc(g, y)
 
 
 def _onnx():
@@ -244,6 +293,10 @@ def _equation(g: _Graph, eqn, ins: list) -> str:
         return _dot_general(g, eqn, *ins)
     if name == "gather":
         return _gather(g, eqn, *ins)
+    if name == "onnx_group_norm":
+        return _group_norm(g, eqn, *ins)
+    if name == "onnx_layer_norm":
+        return g.node("LayerNormalization", ins, axis=-1, epsilon=eqn.params["epsilon"])
     raise ExportError(f"ONNX export: the primitive {name!r} has no conversion (vital_jax.deploy.onnx_act)")
 
 
@@ -287,7 +340,9 @@ def export_onnx_act(act: Callable, params, observation: dict, state) -> bytes:
     onnx = _onnx()
     args = (params, observation, state)
     names = _leaf_names(params, "params") + _leaf_names(observation, "observation") + _leaf_names(state, "state")
-    closed = jax.make_jaxpr(act)(*args)
+    # A fresh function: jax caches traces by function, and this one must not serve a later jit of `act`.
+    with nn.intercept_methods(_norm_as_one_equation):
+        closed = jax.make_jaxpr(lambda *a: act(*a))(*args)
     g = _Graph(onnx)
     outs = _walk(g, closed.jaxpr, closed.consts, names)
     in_avals = closed.in_avals
@@ -312,12 +367,14 @@ def export_onnx_act(act: Callable, params, observation: dict, state) -> bytes:
 
 def session_options(threads: int = INTRA_OP_THREADS):
     """onnxruntime's options for the bridge: all graph optimisations, sequential execution, `threads` intra-op
-    threads (this machine's 2 cores)."""
+    threads (this machine's 2 cores) that sleep rather than spin between calls: on 2 cores shared with other
+    work, spinning threads took the paper preset from 39 to 72 ms a call (load 8; README)."""
     import onnxruntime as ort
     options = ort.SessionOptions()
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     options.log_severity_level = 3  # no warnings about initializers the optimiser dropped
     return options
 
