@@ -113,11 +113,14 @@ def calibrate(policy: Policy, baseline: np.ndarray = BASELINE) -> None:
 
 
 def test_act_equals_the_simulator_evaluation_actor(policy, episode):
+    """The default runtime on this CPU, the export's ONNX graph (vital_jax.deploy.onnx_act, run by onnxruntime),
+    acts as the simulator's JAX actor does, to 1e-5 (another convolution and matmul library: not bit for bit)."""
+    assert policy.runtime == "onnx"
     calibrate(policy)
     np.testing.assert_array_equal(policy.baseline, BASELINE)
     got = np.stack([policy.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
     assert got.dtype == np.float32 and got.shape == (STEPS, 5)
-    np.testing.assert_allclose(got, np.clip(episode.actions, policy.action_low, policy.action_high), atol=1e-6)
+    np.testing.assert_allclose(got, np.clip(episode.actions, policy.action_low, policy.action_high), atol=1e-5)
     assert not np.allclose(got[0], got[1])
     # Any resolution: each frame 2x upscaled, with 5 extra columns on each side, crops and resizes back exactly.
     rng = np.random.default_rng(0)
@@ -128,16 +131,14 @@ def test_act_equals_the_simulator_evaluation_actor(policy, episode):
         np.testing.assert_array_equal(policy.act(np.concatenate([pad, big, pad], axis=1), delta + BASELINE), expected)
 
 
-def test_onnx_act_equals_the_simulator_evaluation_actor(run, policy, episode):
-    """The export's ONNX graph (vital_jax.deploy.onnx_act, run by onnxruntime) acts as the simulator's JAX actor
-    does, to 1e-5 (another convolution and matmul library: not bit for bit), and as the default runtime does."""
-    onnx_policy = Policy.load(run.export, runtime="onnx")
-    assert onnx_policy.runtime == "onnx" and policy.runtime != "onnx"
-    calibrate(onnx_policy)
-    got = np.stack([onnx_policy.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
-    assert got.dtype == np.float32 and got.shape == (STEPS, 5)
-    np.testing.assert_allclose(got, np.clip(episode.actions, policy.action_low, policy.action_high), atol=1e-5)
-    assert not np.allclose(got[0], got[1])
+def test_jax_export_act_equals_the_simulator_evaluation_actor(run, policy, episode):
+    """The export's jax.export artefact (vital_jax.deploy.aot: XLA, as the simulator) acts as the simulator's
+    actor to 1e-6."""
+    aot = Policy.load(run.export, runtime="jax.export")
+    assert aot.runtime == "jax.export"
+    calibrate(aot)
+    got = np.stack([aot.act(f, d + BASELINE) for f, d in zip(episode.frames, episode.deltas)])
+    np.testing.assert_allclose(got, np.clip(episode.actions, policy.action_low, policy.action_high), atol=1e-6)
 
 
 def test_the_actors_act_as_the_config_ensembles(run, policy, episode):
@@ -299,18 +300,18 @@ def test_load_refuses_an_artefact_that_is_not_this_policys(run, tmp_path):
     out = _edited_copy(run, tmp_path)
     (out / "act.jaxexport").write_bytes(b"not flatbuffers")
     with pytest.raises(ExportError, match="not a readable jax.export artefact"):
-        Policy.load(out)
+        Policy.load(out, runtime="jax.export")
     observation = {"wrist_rgb": np.zeros((SIZE, SIZE, 3), np.uint8), "tactile": np.zeros(15, np.float32),
                    "touch": np.zeros(4, np.float32)}
     other, _ = export_act(lambda params, obs, state: (obs["tactile"][:5], state), {"w": np.zeros(3, np.float32)},
                           observation, {"buffer": np.zeros(2, np.float32)})  # another network's inputs
     (out / "act.jaxexport").write_bytes(other)
     with pytest.raises(ExportError, match="traced for"):
-        Policy.load(out)
+        Policy.load(out, runtime="jax.export")
     # The ONNX graph likewise; and a runtime the export lacks, or that does not exist, is refused by name.
     (out / "act.onnx").write_bytes(b"not protobuf")
     with pytest.raises(ExportError, match="not a readable ONNX artefact"):
-        Policy.load(out, runtime="onnx")
+        Policy.load(out)  # the default runtime here
     (out / "act.onnx").write_bytes(export_onnx_act(lambda params, obs, state: (obs["tactile"][:5] * params["w"][0],
                                                                                state),
                                                    {"w": np.zeros(3, np.float32)}, observation,

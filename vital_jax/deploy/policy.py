@@ -37,6 +37,7 @@ before the first move, and `act` refuses (NotCalibrated) until it is set.
 from __future__ import annotations
 
 import functools
+import importlib.util
 import time
 from pathlib import Path
 
@@ -56,9 +57,13 @@ from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetect
 from vital_jax.images import square_resize
 from vital_jax.policy.load import make_actor
 
-# How `act` runs the network: the first of these an export holds is the default (README, "Deploying on the
-# robot": the measurement behind the order). "jit" needs no artefact: it traces the actor at load.
-RUNTIMES = ("jax.export", "onnx", "jit")
+# How `act` runs the network. "jit" needs no artefact: it traces the actor at load.
+RUNTIMES = ("onnx", "jax.export", "jit")
+# The default is the first of these that the export holds and this machine can run. On a CPU, onnxruntime beat
+# XLA's program at the median and in the tail (README, "Deploying on the robot"); elsewhere the jax.export
+# artefact runs on the accelerator, and onnxruntime would run on the CPU.
+PREFERRED = {"cpu": ("onnx", "jax.export", "jit")}
+PREFERRED_ELSEWHERE = ("jax.export", "onnx", "jit")
 # The policy.json parameters entry that names each runtime's artefact.
 ARTEFACTS = {"jax.export": "act", "onnx": "act_onnx"}
 
@@ -98,11 +103,14 @@ class Policy:
         self.reset()
 
     def _choose_runtime(self, runtime: str | None) -> str:
-        """`runtime`, checked against what the export holds; None: the first of RUNTIMES it holds."""
+        """`runtime`, checked against what the export holds; None: the first of PREFERRED for this platform
+        that the export holds and, for "onnx", that finds onnxruntime installed."""
         held = [r for r in RUNTIMES if r == "jit" or (self.directory is not None
                                                        and self.spec["parameters"].get(ARTEFACTS[r]))]
         if runtime is None:
-            return held[0]
+            runnable = [r for r in PREFERRED.get(jax.default_backend(), PREFERRED_ELSEWHERE) if r in held
+                        and (r != "onnx" or importlib.util.find_spec("onnxruntime") is not None)]
+            return runnable[0]
         if runtime not in RUNTIMES:
             raise ValueError(f"Policy: runtime must be one of {RUNTIMES}, got {runtime!r}")
         if runtime not in held:
@@ -125,7 +133,7 @@ class Policy:
     @classmethod
     def load(cls, directory: Path, safety: SafetyConfig | None = None, runtime: str | None = None) -> "Policy":
         """Reads an exported policy directory (`vital_jax.deploy.format`); ExportError names what is wrong.
-        `runtime`: one of RUNTIMES (default: the first the export holds)."""
+        `runtime`: one of RUNTIMES (default: as `PREFERRED` orders them for this machine)."""
         directory = Path(directory)
         spec = read_policy_json(directory)
         try:
