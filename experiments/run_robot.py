@@ -30,6 +30,7 @@ import numpy as np
 from vital_jax.deploy import Policy, SafetyConfig, fakes
 from vital_jax.deploy.hardware import MAX_SPEED_MM_S, AnySkin, OpenCVCamera, RealSense, XArm
 from vital_jax.deploy.loop import LoopConfig, replay_log, run_episode
+from vital_jax.deploy.policy import RUNTIMES
 
 
 def arm_speed_mm_s(policy: Policy) -> float:
@@ -67,6 +68,8 @@ def main(argv: list[str] | None = None, clock=None) -> dict:
     `clock` replaces the real-time clock (tests run the loop without waiting)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", type=Path, required=True, help="an exported policy directory (export.py)")
+    parser.add_argument("--runtime", choices=RUNTIMES, default=None,
+                        help="what runs the network (default: onnx on a CPU when the export has it, else jax.export)")
     parser.add_argument("--out", type=Path, help="where to write episode.jsonl and frames/")
     parser.add_argument("--steps", type=int, default=LoopConfig.steps, help="control steps in the episode")
     parser.add_argument("--camera", default="0", help="cv2.VideoCapture device index or path")
@@ -102,7 +105,8 @@ def main(argv: list[str] | None = None, clock=None) -> dict:
     except ValueError as error:
         parser.error(str(error))
     log = setup_logging()
-    policy = Policy.load(args.policy, safety)
+    policy = Policy.load(args.policy, safety, args.runtime)
+    log.info("policy %s runs on %s", args.policy, policy.runtime)
     if args.replay:
         logged, replayed = replay_log(policy, args.replay)
         difference = float(np.max(np.abs(logged - replayed))) if len(logged) else 0.0

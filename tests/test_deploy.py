@@ -495,6 +495,7 @@ def test_robot_loop_runs_a_full_episode_on_fake_hardware(run, tmp_path):
     records = read_log(out / "episode.jsonl")
     events = [r["event"] for r in records]
     assert events == ["start", "warm_up", "rgbd"] + ["calibrate"] * 6 + ["step"] * 60 + ["end"]
+    assert records[1]["runtime"] == "onnx"  # the default on a CPU
     assert np.load(out / "episode_rgbd.npz")["depth"].shape == (48, 64)
     steps = [r for r in records if r["event"] == "step"]
     np.testing.assert_allclose([r["t_s"] for r in steps], np.arange(60) / 6.0, atol=1e-6)  # the fake clock's 6 Hz

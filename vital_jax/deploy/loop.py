@@ -10,7 +10,8 @@ exception (Ctrl-C, SIGTERM, a bug) stops the arm too, writes the `stop` record, 
 
 The log is JSONL, one record a line, flushed as it goes (a crash keeps what happened before it):
   {"event": "start", ...}      the policy, its limits, the safety and loop settings
-  {"event": "warm_up", ...}    the seconds the forward pass took to compile, before the first step
+  {"event": "warm_up", ...}    the seconds the forward pass took to compile, before the first step, and
+                               the runtime that runs it (`Policy.runtime`)
   {"event": "rgbd", ...}       the optional RGB-D snapshot for the reaching phase (an .npz beside the log)
   {"event": "calibrate", ...}  each raw baseline reading, then the baseline
   {"event": "step", ...}       step, t_s, image summary (shape, per-channel mean, min, max) and frame file,
@@ -187,7 +188,7 @@ def run_episode(policy: Policy, camera: Camera, skin: Skin, arm: Arm, log_path: 
                "action_names": policy.spec["action"]["names"], "action_low": policy.action_low.tolist(),
                "action_high": policy.action_high.tolist(), "safety": dataclasses.asdict(policy.safety),
                "loop": dataclasses.asdict(config), "wall_time": time.time()})
-    log.write({"event": "warm_up", "compile_s": round(policy.warm_up(), 3)})
+    log.write({"event": "warm_up", "compile_s": round(policy.warm_up(), 3), "runtime": policy.runtime})
     step, limits = 0, _Limits(config)
     previous_handler = _on_sigterm()
     try:
