@@ -20,6 +20,7 @@ from types import SimpleNamespace
 
 import cv2
 import jax
+import jax.extend
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -129,6 +130,27 @@ def test_act_equals_the_simulator_evaluation_actor(policy, episode):
         big = np.repeat(np.repeat(frame, 2, axis=0), 2, axis=1)
         pad = rng.integers(0, 256, (2 * SIZE, 5, 3), dtype=np.uint8)
         np.testing.assert_array_equal(policy.act(np.concatenate([pad, big, pad], axis=1), delta + BASELINE), expected)
+
+
+def test_the_onnx_normalisation_equations_equal_flax():
+    """The ONNX export traces flax's GroupNorm and LayerNorm as one equation each (written as ONNX
+    InstanceNormalization / LayerNormalization); those equations, jit-compiled by JAX (their lowering is the
+    ONNX graph's arithmetic), equal flax's layers on inputs far from zero mean, where the two ways of taking
+    the variance differ most."""
+    from flax import linen as nn
+    from vital_jax.deploy.onnx_act import _norm_as_one_equation
+    from vital_jax.models.resnet import group_norm
+
+    rng = np.random.default_rng(0)
+    x = (3.0 * rng.standard_normal((2, 4, 4, 16)) + 5.0).astype(np.float32)
+    for module, primitive in ((group_norm(16), "onnx_group_norm"), (nn.LayerNorm(), "onnx_layer_norm")):
+        params = {"params": {"scale": rng.standard_normal(16).astype(np.float32),
+                             "bias": rng.standard_normal(16).astype(np.float32)}}
+        with nn.intercept_methods(_norm_as_one_equation):
+            traced = jax.make_jaxpr(lambda p, x: module.apply(p, x))(params, x)
+        assert [e.primitive.name for e in traced.jaxpr.eqns] == [primitive]
+        got = jax.jit(jax.extend.core.jaxpr_as_fun(traced))(*jax.tree.leaves((params, x)))[0]
+        np.testing.assert_allclose(got, jax.jit(module.apply)(params, x), atol=1e-5)
 
 
 def test_jax_export_act_equals_the_simulator_evaluation_actor(run, policy, episode):

@@ -34,8 +34,10 @@ from typing import Callable
 
 import jax
 import jax.extend
+import jax.numpy as jnp
 import numpy as np
 from flax import linen as nn
+from jax.interpreters import mlir
 
 from vital_jax.deploy.format import ExportError
 
@@ -46,10 +48,31 @@ FOLD_LIMIT = 4096  # constant equations with outputs up to this many elements ar
 INTRA_OP_THREADS = 2
 
 
-group_norm_p = jax.extend.core.Primitive("onnx_group_norm")  # (x NHWC, scale (C,), bias (C,)), groups, epsilon
-layer_norm_p = jax.extend.core.Primitive("onnx_layer_norm")  # (x (..., D), scale (D,), bias (D,)), epsilon
-for _primitive in (group_norm_p, layer_norm_p):
+def group_norm_reference(x, scale, bias, *, groups: int, epsilon: float):
+    """GroupNorm of NHWC maps x (N, H, W, C) over `groups` groups of channels, as the ONNX graph computes it
+    (the variance as the mean squared deviation), with per-channel scale and bias (C,)."""
+    n, h, w, c = x.shape
+    grouped = x.reshape(n, h, w, groups, c // groups)
+    mean = grouped.mean(axis=(1, 2, 4), keepdims=True)
+    variance = jnp.square(grouped - mean).mean(axis=(1, 2, 4), keepdims=True)
+    return ((grouped - mean) * jax.lax.rsqrt(variance + epsilon)).reshape(x.shape) * scale + bias
+
+
+def layer_norm_reference(x, scale, bias, *, epsilon: float):
+    """LayerNorm of x (..., D) over its last axis, with scale and bias (D,), as the ONNX graph computes it."""
+    mean = x.mean(axis=-1, keepdims=True)
+    variance = jnp.square(x - mean).mean(axis=-1, keepdims=True)
+    return (x - mean) * jax.lax.rsqrt(variance + epsilon) * scale + bias
+
+
+# The two layers as one equation each, with their references as implementation and lowering: a jit of the
+# actor that meets them (a trace cached while exporting) computes what the ONNX graph does.
+group_norm_p = jax.extend.core.Primitive("onnx_group_norm")
+layer_norm_p = jax.extend.core.Primitive("onnx_layer_norm")
+for _primitive, _reference in ((group_norm_p, group_norm_reference), (layer_norm_p, layer_norm_reference)):
     _primitive.def_abstract_eval(lambda x, scale, bias, **_: jax.core.ShapedArray(x.shape, x.dtype))
+    _primitive.def_impl(_reference)
+    mlir.register_lowering(_primitive, mlir.lower_fun(_reference, multiple_results=False))
 
 
 def _norm_as_one_equation(next_fun, args, kwargs, context):
