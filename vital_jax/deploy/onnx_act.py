@@ -20,11 +20,12 @@ grids, the causal mask) are evaluated here and stored as constants.
 
 Normalisation layers: flax's GroupNorm and LayerNorm trace to about 20 equations each, which onnxruntime would
 run as separate passes over the activations. While the actor is traced for export they are intercepted
-(`flax.linen.intercept_methods`) and traced as one equation each (`group_norm_p`, `layer_norm_p`), written as
-ONNX InstanceNormalization (over the groups) with the per-channel scale and bias, and LayerNormalization; their
+(`flax.linen.intercept_methods`) and traced as one equation each (`group_norm_p`, `layer_norm_p`, which JAX
+evaluates and compiles as `group_norm_reference` / `layer_norm_reference`), written as ONNX
+InstanceNormalization (over the groups) with the per-channel scale and bias, and LayerNormalization; their
 Transposes then meet the convolutions' and onnxruntime cancels them, so the ResNet runs NCHW. They compute the
 variance as the mean squared deviation where flax takes the mean square less the squared mean: equal to fp32
-rounding (the test holds the graph to the JAX actor at 1e-5).
+rounding (the tests hold them to flax's layers, and the graph to the JAX actor, at 1e-5).
 """
 
 from __future__ import annotations
