@@ -4,8 +4,8 @@
 
 For each preset it exports randomly initialised parameters (the timing does not depend on training), loads the
 export with `Policy.load` once per runtime (`vital_jax.deploy.policy.RUNTIMES`: the ONNX graph run by
-onnxruntime, act "onnx"; the ahead-of-time jax.export artefact, act "jax.export"; the actor traced and
-jit-compiled at load, act "jit"), times the first `act` (compilation included: first_call_s; load_s is
+onnxruntime, act "onnx", once with 2 intra-op threads and once with 1; the ahead-of-time jax.export
+artefact, act "jax.export"; the actor traced and jit-compiled at load, act "jit"), times the first `act` (compilation included: first_call_s; load_s is
 Policy.load itself), warms up, then times
 `calls` more `act` calls on fresh images at the training size and at a 480 x 640 camera frame (which adds the
 crop and resize). Each record: act (the runtime) and runtime_settings (its versions and, for onnxruntime, the
@@ -35,7 +35,6 @@ from vital_jax.data import Normaliser
 from vital_jax.deploy import Policy
 from vital_jax.deploy.aot import observation_example
 from vital_jax.deploy.export import export_policy
-from vital_jax.deploy.onnx_act import INTRA_OP_THREADS
 from vital_jax.deploy.policy import RUNTIMES
 from vital_jax.models import compiled_cost
 from vital_jax.policy.visuotactile import bc_actor
@@ -43,6 +42,7 @@ from vital_jax.policy.visuotactile import bc_actor
 ACTION_DIM = 4
 CAMERA_FRAME = (480, 640)
 WARM_UP_CALLS = 20
+ONNX_THREADS = (2, 1)  # onnxruntime's intra-op threads, one set of rows each
 FRAMES = 16  # distinct frames cycled through, so no two consecutive inputs are equal (the stale-sensor check)
 
 
@@ -108,11 +108,11 @@ def time_calls(policy: Policy, shape: tuple[int, int], calls: int, rng: np.rando
     return seconds
 
 
-def runtime_settings(runtime: str) -> dict:
+def runtime_settings(policy: Policy) -> dict:
     """What ran the network: versions, and onnxruntime's session options (vital_jax.deploy.onnx_act)."""
-    if runtime == "onnx":
+    if policy.runtime == "onnx":
         import onnxruntime
-        return {"onnxruntime": onnxruntime.__version__, "intra_op_threads": INTRA_OP_THREADS,
+        return {"onnxruntime": onnxruntime.__version__, "intra_op_threads": policy.threads,
                 "graph_optimization": "ORT_ENABLE_ALL", "execution_mode": "ORT_SEQUENTIAL", "allow_spinning": False}
     return {"jax": jax.__version__, "backend": jax.default_backend()}
 
@@ -121,11 +121,13 @@ def bench_preset(preset: str, calls: int, peak: float) -> list[dict]:
     records = []
     with tempfile.TemporaryDirectory() as tmp:
         directory = initialised_export(preset, Path(tmp))
-        for runtime in RUNTIMES:
+        # onnxruntime on both cores and on one: with other work on the machine, one thread may wait less.
+        runs = [("onnx", threads) for threads in ONNX_THREADS] + [(r, None) for r in RUNTIMES if r != "onnx"]
+        for runtime, threads in runs:
             start = time.perf_counter()
-            policy = Policy.load(directory, runtime=runtime)
+            policy = Policy.load(directory, runtime=runtime, threads=threads)
             load_s = time.perf_counter() - start
-            records += [{"act": runtime, "runtime_settings": runtime_settings(runtime), "load_s": load_s, **r}
+            records += [{"act": runtime, "runtime_settings": runtime_settings(policy), "load_s": load_s, **r}
                         for r in bench_policy(policy, preset, calls, peak)]
     return records
 
@@ -164,10 +166,12 @@ def main() -> None:
     peak = matmul_peak_gflop_s()
     records = [record for preset in args.presets for record in bench_preset(preset, args.calls, peak)]
     print(f"matmul peak {peak:.0f} GFLOP/s")
-    print(f"{'preset':8} {'act':10} {'input':22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'load s':>7} "
+    print(f"{'preset':8} {'act':12} {'input':22} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'load s':>7} "
           f"{'first call s':>13} {'GFLOP':>6} {'of peak':>8} {'load':>6}")
     for r in records:
-        print(f"{r['preset']:8} {r['act']:10} {r['input']:22} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.2f} "
+        threads = r["runtime_settings"].get("intra_op_threads")
+        act = r["act"] + (f" ×{threads}" if threads else "")
+        print(f"{r['preset']:8} {act:12} {r['input']:22} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.2f} "
               f"{r['load_s']:7.2f} {r['first_call_s']:13.2f} {r['gflop_per_act']:6.2f} {r['fraction_of_peak']:8.0%} "
               f"{r['load_average_1min']:6.2f}")
     args.json.parent.mkdir(parents=True, exist_ok=True)

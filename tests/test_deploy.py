@@ -347,6 +347,8 @@ def test_load_refuses_an_artefact_that_is_not_this_policys(run, tmp_path):
         Policy.load(out, runtime="onnx")
     with pytest.raises(ValueError, match="runtime must be one of"):
         Policy.load(out, runtime="tflite")
+    with pytest.raises(ValueError, match="threads must be a positive int and only goes with runtime 'onnx'"):
+        Policy.load(out, runtime="jax.export", threads=1)
 
 
 def test_bad_input_never_returns_an_action(policy, episode):

@@ -403,11 +403,11 @@ def session_options(threads: int = INTRA_OP_THREADS):
     return options
 
 
-def load_onnx_act(path: Path, params, observation: dict, state) -> Callable:
+def load_onnx_act(path: Path, params, observation: dict, state, threads: int = INTRA_OP_THREADS) -> Callable:
     """`step(observation, state) -> (action, state)` of an artefact written by `export_onnx_act`, run by
-    onnxruntime on the CPU with `params` (the policy's parameter tree, numpy or jax arrays) bound into the
-    graph; `observation` and `state` are examples (arrays or ShapeDtypeStructs) of what it will be called
-    with. ExportError when the file is unreadable or was converted for other inputs."""
+    onnxruntime on the CPU (`threads` intra-op threads) with `params` (the policy's parameter tree, numpy or
+    jax arrays) bound into the graph; `observation` and `state` are examples (arrays or ShapeDtypeStructs) of
+    what it will be called with. ExportError when the file is unreadable or was converted for other inputs."""
     onnx = _onnx()
     try:
         import onnxruntime as ort
@@ -436,7 +436,8 @@ def load_onnx_act(path: Path, params, observation: dict, state) -> Callable:
     inputs = [i for i in model.graph.input if i.name not in bound]
     del model.graph.input[:]
     model.graph.input.extend(inputs)
-    session = ort.InferenceSession(model.SerializeToString(), session_options(), providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(model.SerializeToString(), session_options(threads),
+                                   providers=["CPUExecutionProvider"])
     feeds, outputs = names[n_params:], [o.name for o in session.get_outputs()]
     state_def = jax.tree.structure(state)
 

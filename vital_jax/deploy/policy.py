@@ -51,7 +51,7 @@ from vital_jax.agents import bc, residual
 from vital_jax.data import Normaliser
 from vital_jax.deploy.aot import load_act, observation_example
 from vital_jax.deploy.format import ExportError, load_params, read_policy_json
-from vital_jax.deploy.onnx_act import load_onnx_act
+from vital_jax.deploy.onnx_act import INTRA_OP_THREADS, load_onnx_act
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
 from vital_jax.images import square_resize
@@ -78,11 +78,12 @@ class Policy:
       action_low, action_high: float32 (A,), the per-step limits every action is clipped to (data units:
         m, rad, 0..1 gripper, at `control_hz`).
       runtime: what runs the network, one of `RUNTIMES`.
+      threads: onnxruntime's intra-op threads (the "onnx" runtime only; default `onnx_act.INTRA_OP_THREADS`).
     """
 
     def __init__(self, spec: dict, config: bc.BCConfig, params, normaliser: Normaliser,
                  safety: SafetyConfig | None = None, directory: Path | None = None, residual_actor_params=None,
-                 runtime: str | None = None):
+                 runtime: str | None = None, threads: int | None = None):
         self.spec, self.config, self.directory = spec, config, directory
         self.safety = safety or SafetyConfig()
         self.action_low = np.asarray(spec["action"]["low"], np.float32)
@@ -97,6 +98,11 @@ class Policy:
                                                      spec["residual"]["offset_scale"]):
             raise ExportError(f"{directory}: residual offset_scale disagrees with the normalisation statistics")
         self.runtime = self._choose_runtime(runtime)
+        if threads is not None and (self.runtime != "onnx" or isinstance(threads, bool) or not isinstance(threads, int)
+                                    or threads < 1):
+            raise ValueError(f"Policy: threads must be a positive int and only goes with runtime 'onnx', got "
+                             f"threads={threads!r} for runtime {self.runtime!r}")
+        self.threads = INTRA_OP_THREADS if threads is None and self.runtime == "onnx" else threads
         self._step = self._load_step(act, params)
         self._image_repeats = RepeatDetector("camera", self.safety.max_identical, self.safety.stale_window)
         self._tactile_repeats = RepeatDetector("skin", self.safety.max_identical, self.safety.stale_window)
@@ -123,7 +129,8 @@ class Policy:
         `self.runtime` runs it (no Python model code is traced for the two artefacts)."""
         example = observation_example(self.config.model), self._init_ensemble(None)
         if self.runtime == "onnx":
-            return load_onnx_act(self.directory / self.spec["parameters"][ARTEFACTS["onnx"]], params, *example)
+            return load_onnx_act(self.directory / self.spec["parameters"][ARTEFACTS["onnx"]], params, *example,
+                                 threads=self.threads)
         if self.runtime == "jax.export":
             act = load_act(self.directory / self.spec["parameters"][ARTEFACTS["jax.export"]], params, *example)
         else:
@@ -131,9 +138,11 @@ class Policy:
         return functools.partial(act, jax.device_put(params))
 
     @classmethod
-    def load(cls, directory: Path, safety: SafetyConfig | None = None, runtime: str | None = None) -> "Policy":
+    def load(cls, directory: Path, safety: SafetyConfig | None = None, runtime: str | None = None,
+             threads: int | None = None) -> "Policy":
         """Reads an exported policy directory (`vital_jax.deploy.format`); ExportError names what is wrong.
-        `runtime`: one of RUNTIMES (default: as `PREFERRED` orders them for this machine)."""
+        `runtime`: one of RUNTIMES (default: as `PREFERRED` orders them for this machine); `threads`:
+        onnxruntime's intra-op threads, for the "onnx" runtime only."""
         directory = Path(directory)
         spec = read_policy_json(directory)
         try:
@@ -150,7 +159,7 @@ class Policy:
             actor_template = jax.eval_shape(lambda: residual.init(jax.random.PRNGKey(0), rl_config, feature_dim,
                                                                   config.model.action_dim).actor)
             actor = load_params(directory / spec["parameters"]["residual"], actor_template)
-        return cls(spec, config, params, normaliser, safety, directory, actor, runtime)
+        return cls(spec, config, params, normaliser, safety, directory, actor, runtime, threads)
 
     @property
     def control_hz(self) -> float:
