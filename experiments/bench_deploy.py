@@ -5,14 +5,15 @@
 For each preset it exports randomly initialised parameters (the timing does not depend on training), loads the
 export with `Policy.load` once per runtime (`vital_jax.deploy.policy.RUNTIMES`: the ONNX graph run by
 onnxruntime, act "onnx", once with 2 intra-op threads and once with 1; the ahead-of-time jax.export
-artefact, act "jax.export"; the actor traced and jit-compiled at load, act "jit"), times the first `act` (compilation included: first_call_s; load_s is
-Policy.load itself), warms up, then times
-`calls` more `act` calls on fresh images at the training size and at a 480 x 640 camera frame (which adds the
-crop and resize). Each record: act (the runtime) and runtime_settings (its versions and, for onnxruntime, the
-session options), preset, input, image_size, p50_ms, p99_ms, mean_ms, max_ms, first_call_s,
-calls, gflop_per_act (XLA's count for the compiled step), the achieved GFLOP/s at the median and as a fraction
-of this run's measured peak (a 2048^3 float32 matmul), and the 1-minute load average, since other processes
-share the CPU.
+artefact, act "jax.export"; the actor traced and jit-compiled at load, act "jit"), times the first `act`
+(compilation included: first_call_s; load_s is Policy.load itself), warms up, then times `calls` more `act`
+calls on fresh images at the training size and at a 480 x 640 camera frame (which adds the crop and resize),
+the runtimes taking turns in blocks of 30 calls so that all meet the same load. Each record: act (the
+runtime) and runtime_settings (its versions and, for onnxruntime, the session options), preset, input,
+image_size, p50_ms, p99_ms, mean_ms, max_ms, first_call_s, calls, gflop_per_act (XLA's count for the
+compiled step), the achieved GFLOP/s at the median and as a fraction of this run's measured peak (a 2048^3
+float32 matmul), and the 1-minute load average (mean and max over the blocks), since other processes share
+the CPU.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ ACTION_DIM = 4
 CAMERA_FRAME = (480, 640)
 WARM_UP_CALLS = 20
 ONNX_THREADS = (2, 1)  # onnxruntime's intra-op threads, one set of rows each
+BLOCK = 30  # calls a runtime makes before the next takes its turn
 FRAMES = 16  # distinct frames cycled through, so no two consecutive inputs are equal (the stale-sensor check)
 
 
@@ -89,23 +91,32 @@ def act_gflop(policy: Policy) -> float:
     return compiled_cost(compiled)[0] / 1e9
 
 
-def time_calls(policy: Policy, shape: tuple[int, int], calls: int, rng: np.random.Generator) -> np.ndarray:
-    """Seconds per `act` over `calls` calls on images of `shape` (after reset, calibration and warm-up)."""
+def time_calls(policies: list[Policy], shape: tuple[int, int], calls: int, rng: np.random.Generator
+               ) -> tuple[list[np.ndarray], list[float]]:
+    """Seconds per `act` of each policy over `calls` calls on images of `shape` (after reset, calibration and
+    warm-up), the policies taking turns in blocks of BLOCK calls so that all see the same drift of the other
+    processes' load; and the 1-minute load average at each block."""
     frames = rng.integers(0, 256, (FRAMES,) + shape + (3,), dtype=np.uint8)
-    readings = rng.normal(0.0, 2.0, (FRAMES, policy.tactile_dim)).astype(np.float32)
-    policy.reset()
+    readings = rng.normal(0.0, 2.0, (FRAMES, policies[0].tactile_dim)).astype(np.float32)
     # Calibration readings apart from the cycled ones, and one cycle through warm-up and timing: the
     # stale-sensor check refuses a reading that repeats one of the last few.
-    for reading in rng.normal(0.0, 2.0, (policy.baseline_readings, policy.tactile_dim)).astype(np.float32):
-        policy.calibrate(reading)
-    for i in range(WARM_UP_CALLS):
-        policy.act(frames[i % FRAMES], readings[i % FRAMES])
-    seconds = np.empty(calls)
-    for i in range(WARM_UP_CALLS, WARM_UP_CALLS + calls):
-        start = time.perf_counter()
-        policy.act(frames[i % FRAMES], readings[i % FRAMES])
-        seconds[i - WARM_UP_CALLS] = time.perf_counter() - start
-    return seconds
+    calibration = rng.normal(0.0, 2.0, (policies[0].baseline_readings, policies[0].tactile_dim)).astype(np.float32)
+    for policy in policies:
+        policy.reset()
+        for reading in calibration:
+            policy.calibrate(reading)
+        for i in range(WARM_UP_CALLS):
+            policy.act(frames[i % FRAMES], readings[i % FRAMES])
+    seconds, loads = [np.empty(calls) for _ in policies], []
+    for block in range(0, calls, BLOCK):
+        loads.append(os.getloadavg()[0])
+        for policy, times in zip(policies, seconds):
+            for i in range(block, min(block + BLOCK, calls)):
+                j = WARM_UP_CALLS + i
+                start = time.perf_counter()
+                policy.act(frames[j % FRAMES], readings[j % FRAMES])
+                times[i] = time.perf_counter() - start
+    return seconds, loads
 
 
 def runtime_settings(policy: Policy) -> dict:
@@ -118,42 +129,47 @@ def runtime_settings(policy: Policy) -> dict:
 
 
 def bench_preset(preset: str, calls: int, peak: float) -> list[dict]:
-    records = []
+    """The records of one preset: every runtime (onnx on each of ONNX_THREADS) loaded from one export, its first
+    call timed, then all timed together (`time_calls`) at the training size and on a camera frame."""
+    rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
         directory = initialised_export(preset, Path(tmp))
         # onnxruntime on both cores and on one: with other work on the machine, one thread may wait less.
         runs = [("onnx", threads) for threads in ONNX_THREADS] + [(r, None) for r in RUNTIMES if r != "onnx"]
+        policies, loaded = [], []
         for runtime, threads in runs:
             start = time.perf_counter()
             policy = Policy.load(directory, runtime=runtime, threads=threads)
             load_s = time.perf_counter() - start
-            records += [{"act": runtime, "runtime_settings": runtime_settings(policy), "load_s": load_s, **r}
-                        for r in bench_policy(policy, preset, calls, peak)]
+            policies.append(policy)
+            loaded.append({"act": runtime, "runtime_settings": runtime_settings(policy), "load_s": load_s,
+                           "first_call_s": first_call_seconds(policy, rng)})
+    gflop = act_gflop(policies[0])
+    size = policies[0].image_size
+    records = []
+    for label, shape in ((f"{size}x{size}", (size, size)), ("480x640 camera frame", CAMERA_FRAME)):
+        seconds, loads = time_calls(policies, shape, calls, rng)
+        for policy, head, times in zip(policies, loaded, seconds):
+            ms = 1e3 * times
+            records.append({**head, "preset": preset, "input": label, "image_size": size,
+                            "p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
+                            "mean_ms": float(ms.mean()), "max_ms": float(ms.max()), "calls": calls,
+                            "gflop_per_act": gflop, "gflop_s_at_p50": gflop / (np.percentile(ms, 50) / 1e3),
+                            "peak_gflop_s": peak, "fraction_of_peak": gflop / (np.percentile(ms, 50) / 1e3) / peak,
+                            "load_average_1min": float(np.mean(loads)), "load_average_1min_max": float(max(loads)),
+                            "cpu_count": os.cpu_count(), "model": dataclasses.asdict(policy.config.model)})
     return records
 
 
-def bench_policy(policy: Policy, preset: str, calls: int, peak: float) -> list[dict]:
-    rng = np.random.default_rng(0)
+def first_call_seconds(policy: Policy, rng: np.random.Generator) -> float:
+    """Seconds of the first `act` after load (compilation included, for the XLA runtimes)."""
     size = policy.image_size
     policy.reset()
     for reading in rng.normal(0.0, 2.0, (policy.baseline_readings, policy.tactile_dim)).astype(np.float32):
         policy.calibrate(reading)
     start = time.perf_counter()
     policy.act(rng.integers(0, 256, (size, size, 3), dtype=np.uint8), np.zeros(policy.tactile_dim, np.float32))
-    first_call = time.perf_counter() - start
-    gflop = act_gflop(policy)
-    records = []
-    for label, shape in ((f"{size}x{size}", (size, size)), ("480x640 camera frame", CAMERA_FRAME)):
-        ms = 1e3 * time_calls(policy, shape, calls, rng)
-        records.append({"preset": preset, "input": label, "image_size": size,
-                        "p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
-                        "mean_ms": float(ms.mean()), "max_ms": float(ms.max()), "first_call_s": first_call,
-                        "calls": calls, "gflop_per_act": gflop,
-                        "gflop_s_at_p50": gflop / (np.percentile(ms, 50) / 1e3), "peak_gflop_s": peak,
-                        "fraction_of_peak": gflop / (np.percentile(ms, 50) / 1e3) / peak,
-                        "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count(),
-                        "model": dataclasses.asdict(policy.config.model)})
-    return records
+    return time.perf_counter() - start
 
 
 def main() -> None:
