@@ -19,7 +19,7 @@ What the bridge does at each `act`, in this order, before anything reaches the n
   3. centre-crops the image to a square and resizes it to the training size with cv2.INTER_AREA — what the
      dataset pipeline does to real recordings (`vital_jax.images.square_resize`) and what
      `load_dataset` does to simulator frames (square already) when the model's size differs;
-  4. runs the one jit-compiled step of the simulator evaluation's actor (`vital_jax.policy.load.make_actor`:
+  4. runs the one compiled step of the simulator evaluation's actor (`vital_jax.policy.load.make_actor`:
      `bc_actor`, i.e. `bc_chunk` -> `temporal_ensemble`; or, for an RL export, `residual_actor`: the same base
      plus the residual offset) — through one of three runtimes (`RUNTIMES`): the export's ONNX graph run by
      onnxruntime (`vital_jax.deploy.onnx_act`), its ahead-of-time jax.export artefact (`vital_jax.deploy.aot`),
