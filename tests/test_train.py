@@ -177,5 +177,7 @@ def check_moved_tree(runs, moved, tmp_path):
     exported.reset()
     for offset in (-2.0, 1.0, 0.0, 2.0, -1.0):  # per-axis median 3 µT
         exported.calibrate(np.full(15, 3.0 + offset, np.float32))
+    # Through the default runtime on a CPU, onnxruntime: the deploy tests' 1e-5 (XLA's runtimes match to 1e-6).
+    assert exported.runtime == "onnx"
     np.testing.assert_allclose(exported.act(observation["wrist_rgb"], np.full(15, 3.0, np.float32)),
-                               np.clip(np.asarray(action), exported.action_low, exported.action_high), atol=1e-6)
+                               np.clip(np.asarray(action), exported.action_low, exported.action_high), atol=1e-5)
