@@ -389,3 +389,44 @@ def test_fuzzed_metadata_is_accepted_or_refused_with_the_datasets_own_error():
         except Exception as error:  # noqa: BLE001 (the point of the test)
             pytest.fail(f"{type(error).__name__}: {error} for {document}")
     assert refused > 2000  # most edits break the document, and are caught
+
+
+def read_events(directory):
+    """Every event of the TFRecord files under `directory`, read by hand (uint64 length, its masked CRC, the
+    Event protobuf, its masked CRC): an independent reader of what tensorboardX wrote."""
+    import struct
+
+    from tensorboardX.proto.event_pb2 import Event
+
+    events = []
+    for path in sorted(Path(directory).glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        offset = 0
+        while offset < len(data):
+            (length,) = struct.unpack("<Q", data[offset: offset + 8])
+            events.append(Event.FromString(data[offset + 12: offset + 12 + length]))
+            offset += 12 + length + 4
+    return events
+
+
+def test_metrics_log_writes_jsonl_and_tensorboard_and_resumes_at_a_checkpoint(tmp_path):
+    from vital_jax.runs import MetricsLog
+
+    with MetricsLog(tmp_path, "step") as log:
+        for step in (1, 2, 3, 4):
+            log.write({"step": step, "loss": 1.0 / step, "done": True, "name": "x"})
+    with MetricsLog(tmp_path, "step", last=2) as log:  # resumed from the checkpoint at step 2
+        log.write({"step": 3, "loss": 0.5})
+    records = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["step"], r["loss"]) for r in records] == [(1, 1.0), (2, 0.5), (3, 0.5)]
+    events = read_events(tmp_path / "tensorboard")
+    scalars = [(e.step, v.tag, v.simple_value) for e in events for v in e.summary.value]
+    assert {tag for _, tag, _ in scalars} == {"loss"}  # booleans and strings are not scalars
+    purge = [i for i, e in enumerate(events) if e.HasField("session_log") and e.session_log.status == 1]
+    assert len(purge) == 1 and events[purge[0]].step == 3
+    before = [(s, round(v, 6)) for s, _, v in scalars[:4]]
+    after = [(e.step, v.simple_value) for e in events[purge[0]:] for v in e.summary.value]
+    assert before == [(1, 1.0), (2, 0.5), (3, 0.333333), (4, 0.25)] and after == [(3, 0.5)]
+    with MetricsLog(tmp_path / "other", "step", write=False) as log:
+        log.write({"step": 1, "loss": 1.0})
+    assert not (tmp_path / "other").exists()

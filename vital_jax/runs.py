@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 from pathlib import Path
 
 import jax
@@ -124,3 +125,50 @@ def truncate_metrics(path: Path, key: str, last: int) -> None:
                 raise ValueError(f"{path}: line {number} is not JSON: {line[:80]!r}") from None
     kept = [line for record, line in records if record[key] <= last]
     path.write_text("".join(line + "\n" for line in kept))
+
+
+class MetricsLog:
+    """A run's metrics as RUN/metrics.jsonl (one JSON record per line) and the same numbers as TensorBoard
+    scalars in RUN/tensorboard/ (tensorboardX event files, no TensorFlow: `tensorboard --logdir runs`).
+
+    Opened at `last`, the step of the checkpoint a run resumes from: the records past it are dropped from the
+    JSONL (`truncate_metrics`) and purged in TensorBoard (a session start at step last + 1, which hides the
+    earlier events from that step on), since the resumed run writes them again. `step_key` names a record's
+    step field ("step", "iteration"). `write=False` (a process other than the first) writes nothing.
+    """
+
+    def __init__(self, run_dir: Path, step_key: str, last: int = 0, write: bool = True):
+        from tensorboardX import SummaryWriter
+
+        self.step_key, self.path = step_key, Path(run_dir) / "metrics.jsonl"
+        self.file = self.board = None
+        if write:
+            truncate_metrics(self.path, step_key, last)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.file = self.path.open("a")
+            # A file per opening (its name: the second, then the nanosecond): a resume in the same second
+            # as the run before it must not write over that run's file.
+            self.board = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=last + 1 if last else None,
+                                       flush_secs=30, filename_suffix=f".{time.time_ns()}")
+
+    def write(self, record: dict) -> None:
+        """Appends `record` (its numbers also as scalars at its step); flushed, so a kill loses at most it."""
+        if self.file is None:
+            return
+        self.file.write(json.dumps(record) + "\n")
+        self.file.flush()
+        step = int(record[self.step_key])
+        for name, value in record.items():
+            if name != self.step_key and isinstance(value, (int, float)) and not isinstance(value, bool):
+                self.board.add_scalar(name, value, step)
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
+            self.board.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
