@@ -7,6 +7,13 @@ the mesh of size 1, where every placement here is the identity.
 
 Random numbers do not depend on the placement (JAX's partitionable threefry, the default since 0.5), so a
 step on N devices computes the step on one, up to the order of floating-point sums.
+
+Simulated worlds are the exception to "XLA partitions it": their physics and renderer are host callbacks and
+Warp FFI calls, which the partitioner cannot split (a side-effecting custom call under automatic sharding is
+refused; a host callback would run once, on the first device, with every world). `split` runs such a batch
+program per device on that device's worlds (`jax.shard_map`), so a host callback receives its device's slice
+(in a multi-process run, the worlds of its own process), and `on_first_device` runs the one piece that keeps a
+single copy of its state for the whole batch (the Warp renderer's buffers and BVH) on the gathered batch.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -46,6 +54,23 @@ def check_divisible(name: str, size: int) -> None:
     devices = mesh().size
     if size % devices:
         raise ValueError(f"{name} {size} does not split over {devices} devices: make it a multiple of {devices}")
+
+
+def split(fn):
+    """`fn` over a batch (a leading batch axis on every input and output leaf), run by each device on its slice
+    of the batch (`jax.shard_map` over `data`): the identity on one device."""
+    return jax.shard_map(fn, mesh=mesh(), in_specs=P(DATA), out_specs=P(DATA), check_vma=False)
+
+
+def on_first_device(fn, tree):
+    """Inside `split`: `fn` of the whole batch (every device's `tree` gathered), computed by the mesh's first
+    device alone; returns this device's slice of the result. For a batch program with one copy of its state
+    for the whole batch, which concurrent per-device calls would race on."""
+    whole = jax.lax.all_gather(tree, DATA, tiled=True)
+    shapes = jax.eval_shape(fn, whole)
+    out = jax.lax.cond(jax.lax.axis_index(DATA) == 0, fn,
+                       lambda _: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes), whole)
+    return jax.lax.psum_scatter(out, DATA, scatter_dimension=0, tiled=True)  # the first device's, sliced
 
 
 def shard_batch(tree):

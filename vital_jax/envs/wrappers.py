@@ -8,6 +8,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from vital_jax import parallel
 from vital_jax.envs.core import State
 
 
@@ -33,9 +34,13 @@ class Batched:
     """Runs `num_worlds` worlds with jax.vmap and renders their cameras as one batch.
 
     reset takes (num_worlds,) keys, step (num_worlds, A) actions; the returned State has a leading world axis.
+    The worlds are split over the device mesh (`parallel.split`: each device steps its own, its host callbacks
+    receive its slice) and rendered on the first device, where the Warp renderer's buffers are; on one device
+    both are the identity. `num_worlds` must divide by the device count (a ValueError names it).
     """
 
     def __init__(self, env):
+        parallel.check_divisible("num_worlds", env.num_worlds)
         self.env = env
 
     def __getattr__(self, name):
@@ -44,16 +49,17 @@ class Batched:
     def reset(self, rngs: jax.Array) -> State:
         if rngs.shape[0] != self.env.num_worlds:
             raise ValueError(f"reset: got {rngs.shape[0]} keys for an env built for {self.env.num_worlds} worlds")
-        return self._render(jax.vmap(self.env.reset)(rngs))
+        return parallel.split(lambda k: self._render(jax.vmap(self.env.reset)(k)))(rngs)
 
     def step(self, state: State, actions: jax.Array) -> State:
         if actions.shape != (self.env.num_worlds, self.env.action_size):
             raise ValueError(f"actions must have shape ({self.env.num_worlds}, {self.env.action_size}), "
                              f"got {actions.shape}")
-        return self._render(jax.vmap(self.env.step)(state, actions))
+        return parallel.split(lambda s, a: self._render(jax.vmap(self.env.step)(s, a)))(state, actions)
 
     def _render(self, state: State) -> State:
-        return state.replace(obs={**state.obs, **self.env.render(state.data)})
+        """Inside `parallel.split`: this device's worlds with their cameras rendered."""
+        return state.replace(obs={**state.obs, **parallel.on_first_device(self.env.render, state.data)})
 
 
 class AutoReset:
