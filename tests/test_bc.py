@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -14,6 +13,7 @@ import jax
 import numpy as np
 import pytest
 
+from conftest import run_on_host_devices
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
@@ -182,10 +182,9 @@ def test_bc_on_four_host_devices_equals_one_and_restores_on_one(data_dir, tmp_pa
     overrides = TINY_OVERRIDES + ["iterations=6", "log_every=1", "checkpoint_every=3"]
     config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
     assert config == tiny("visk")  # the suite's compiled step
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
     command = [sys.executable, str(chaos.ROOT / "experiments" / "train_bc.py"), "--task", "pick", "--method", "visk",
                "--data", str(data_dir), "--out", str(tmp_path / "four"), "--eval-setting", "--set", *overrides]
-    done = subprocess.run(command, env=env, capture_output=True, text=True)
+    done = run_on_host_devices(command)
     assert done.returncode == 0, done.stderr
     assert "batch split over 4 devices" in done.stderr
     train_bc(config, "pick", data_dir, tmp_path / "one", eval_settings=())

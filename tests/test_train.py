@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import EXPERT_HZ
+from conftest import EXPERT_HZ, run_on_host_devices
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
@@ -25,6 +25,7 @@ from vital_jax.deploy import Policy
 from vital_jax.deploy.export import export_run
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy
+from vital_jax.runs import Checkpointer
 from vital_jax.train import online, rl_env, train_bc, train_rl
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
@@ -41,9 +42,10 @@ def tiny_bc(method: str, action_dim: int, image_size: int) -> bc.BCConfig:
                                eval_every=0)
 
 
-# The tiny learner as train_rl.py overrides of the cpu preset.
-TINY_RL = ["num_worlds=2", "warmup_steps=2", "actor_warmup_steps=4", "critic_hidden=16,16", "actor_hidden=16",
+# The tiny learner as train_rl.py overrides of the cpu preset, and the length of the runs fixture's run.
+TINY_RL = ["num_worlds=4", "warmup_steps=2", "actor_warmup_steps=4", "critic_hidden=16,16", "actor_hidden=16",
            "batch_size=8", "utd=2", "log_every=1"]
+RUN_RL = ["env_steps=80", "checkpoint_every=4"]
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +59,7 @@ def runs(tmp_path_factory):
         writer.add(synthetic_episode(rng, length))
     writer.close()
     train_bc(tiny_bc("visk", 5, SIZE), "pick", root / "data", root / "bc", eval_settings=())
-    overrides = TINY_RL + ["env_steps=40", "checkpoint_every=4"]
+    overrides = TINY_RL + RUN_RL
     command = [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method",
                "vital", "--bc", str(root / "bc"), "--out", str(root / "rl"), "--set", *overrides]
     rl_dir = root / "rl"
@@ -144,6 +146,37 @@ def test_a_sigkilled_rl_process_resumes_without_crossing_its_seam(runs):
     record = json.loads((runs.root / "rl" / "config.json").read_text())
     assert (record["bc_run"], record["data"]) == ("../bc", "../data")  # relative: the tree can move
     assert record["env"]["success_bonus"] == 10.0 and record["env"]["image_size"] == SIZE
+
+
+def test_rl_on_four_host_devices_equals_one_and_restores_on_one(runs, tmp_path):
+    """The mesh: train_rl.py on 4 forced host devices (the 4 worlds stepped one a device, the native physics'
+    callback on each device's world; the replay split by world; each learner batch split 4 ways, the
+    gradients all-reduced) against the same run on this process's one device, whose compiled iteration the
+    runs fixture already built. The 4-device checkpoint restores here, on one device: its replay holds the
+    same trajectories and its learner the same networks."""
+    command = [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method",
+               "vital", "--bc", str(runs.root / "bc"), "--out", str(tmp_path / "four"), "--set", *TINY_RL, *RUN_RL]
+    done = run_on_host_devices(command)
+    assert done.returncode == 0, done.stderr
+    assert "split over 4 devices" in done.stderr
+    rl_state, replay = train_rl(runs.rl_config, "pick", runs.root / "bc", tmp_path / "one")
+    records = [[json.loads(line) for line in (tmp_path / d / "metrics.jsonl").read_text().splitlines()]
+               for d in ("four", "one")]
+    assert [r["iteration"] for r in records[0]] == [r["iteration"] for r in records[1]] == list(range(1, 21))
+    for key in ("mean_reward", "critic_loss", "actor_loss", "q"):
+        np.testing.assert_allclose([r[key] for r in records[0]], [r[key] for r in records[1]], rtol=1e-4, atol=1e-6,
+                                   err_msg=key)
+    checkpointer = Checkpointer(tmp_path / "four")
+    four_state, four_replay = checkpointer.restore({"learner": (rl_state, replay)})["learner"]
+    checkpointer.close()
+    assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves((four_state, four_replay)))
+    assert int(four_replay.size) == int(replay.size) == 20
+    for key in ("reward", "done", "base", "offset"):  # the trajectories of the 4 worlds, step by step
+        np.testing.assert_allclose(four_replay.data[key], replay.data[key], rtol=1e-5, atol=1e-6, err_msg=key)
+    # The stored features: the BC encoder on each device's worlds (its convolutions summed in another order).
+    np.testing.assert_allclose(four_replay.data["obs"], replay.data["obs"], rtol=1e-3, atol=1e-4)
+    for a, b in zip(jax.tree.leaves(four_state), jax.tree.leaves(rl_state)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
 def test_a_moved_tree_of_runs_evaluates_and_exports(runs, tmp_path):

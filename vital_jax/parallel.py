@@ -39,9 +39,9 @@ def replicated() -> NamedSharding:
     return NamedSharding(mesh(), P())
 
 
-def batch_sharded() -> NamedSharding:
-    """Leading axis split over `data`."""
-    return NamedSharding(mesh(), P(DATA))
+def batch_sharded(axis: int = 0) -> NamedSharding:
+    """Axis `axis` (default the leading one) split over `data`."""
+    return NamedSharding(mesh(), P(*(None,) * axis, DATA))
 
 
 def replicate(tree):
@@ -66,7 +66,9 @@ def on_first_device(fn, tree):
     """Inside `split`: `fn` of the whole batch (every device's `tree` gathered), computed by the mesh's first
     device alone; returns this device's slice of the result. For a batch program with one copy of its state
     for the whole batch, which concurrent per-device calls would race on."""
-    whole = jax.lax.all_gather(tree, DATA, tiled=True)
+    devices = mesh().size
+    whole = jax.tree.map(lambda x: jax.lax.all_gather(x, DATA, tiled=True) if x.size else
+                         jnp.zeros((devices * x.shape[0],) + x.shape[1:], x.dtype), tree)  # empty: nothing to send
     shapes = jax.eval_shape(fn, whole)
     out = jax.lax.cond(jax.lax.axis_index(DATA) == 0, fn,
                        lambda _: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes), whole)

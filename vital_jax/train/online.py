@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from vital_jax import spaces
+from vital_jax import parallel, spaces
 from vital_jax.agents import residual
 from vital_jax.data import Dataset, iter_episodes
 from vital_jax.data.replay import Replay, n_step_sample, replay_init, replay_insert
@@ -118,10 +118,10 @@ def make_sample_fn(frozen: Frozen, online: Replay, demos: Replay | None):
     def sample_fn(key):
         k_online, k_demo = jax.random.split(key)
         batch = from_replay(k_online, online, rl_config.batch_size - demo_size)
-        if demo_size == 0:
-            return batch
-        demo = from_replay(k_demo, demos, demo_size)
-        return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), batch, demo)
+        if demo_size:
+            demo = from_replay(k_demo, demos, demo_size)
+            batch = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), batch, demo)
+        return parallel.shard_batch(batch)  # the learner's batch split over the mesh
 
     return sample_fn
 
@@ -150,7 +150,32 @@ def iteration(env, frozen: Frozen, demos: Replay | None, carry: Carry, learner, 
         lambda x: jnp.zeros(x.shape, x.dtype), metrics_shape)), rl_state)
     metrics = {**metrics, "reward": transition["reward"].mean(), "episodes_done": transition["done"].sum(),
                "successes": transition["success"].sum(), "noise_std": std}
+    # The placements of `place`, kept: the next iteration's inputs lower to this same executable.
+    carry, (rl_state, replay) = jax.lax.with_sharding_constraint((carry, (rl_state, replay)),
+                                                                 _placements(carry, (rl_state, replay)))
     return carry, (rl_state, replay), metrics
+
+
+def _placements(carry: Carry, learner):
+    """Shardings of the interaction state and the learner: the worlds split over the mesh (the carry along
+    its leading world axis, the replay along its second, a world's stream stays on its device), the learner's
+    networks, optimisers and counters replicated."""
+    rl_state, replay = learner
+    data = jax.tree.map(lambda _: parallel.batch_sharded(1), replay.data)
+    return (jax.tree.map(lambda _: parallel.batch_sharded(), carry),
+            (jax.tree.map(lambda _: parallel.replicated(), rl_state),
+             replay.replace(data=data, size=parallel.replicated())))
+
+
+def place(frozen: Frozen, demos: Replay | None, carry: Carry, learner):
+    """(frozen, demos, carry, learner) committed to the mesh as `iteration` keeps them: the frozen BC
+    networks and the demonstrations (one stream) replicated, the worlds and the learner by `_placements`.
+    Every input committed, as the iteration's outputs are: a mix of fresh (uncommitted) and computed arrays
+    lowers to another executable than the all-committed carry of the second iteration, which compiled the
+    iteration twice per run (15 s each for the test's tiny networks)."""
+    frozen, demos = parallel.replicate((frozen, demos))
+    carry, learner = jax.device_put((carry, learner), _placements(carry, learner))
+    return frozen, demos, carry, learner
 
 
 def empty_replay(env, frozen: Frozen, carry: Carry, capacity: int) -> Replay:

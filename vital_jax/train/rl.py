@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vital_jax import config as config_io
+from vital_jax import parallel
 from vital_jax.agents import bc, residual
 from vital_jax.data import load_dataset
 from vital_jax.data.replay import replay_cut
@@ -54,6 +55,8 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
               "rl": config_io.to_dict(rl_config), "env": config_io.to_dict(env_config)}
     start_run(run_dir, record, ("task", "rl", "bc_run", "data"), bc_dir / "stats.json")
     frozen = make_frozen(bc_config, rl_config, bc_params, normaliser)
+    parallel.check_divisible("num_worlds", rl_config.num_worlds)
+    parallel.check_divisible("batch_size", rl_config.batch_size)
     env = rl_env(task, env_config, rl_config.num_worlds)
     iterations = -(-rl_config.env_steps // rl_config.num_worlds)
     k_init, k_start, k_demo = jax.random.split(jax.random.PRNGKey(rl_config.seed), 3)
@@ -76,16 +79,13 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
         learner = (rl_state, replay_cut(replay))
         carry = online.start(env, frozen, jax.random.fold_in(k_start, done_iterations))
         log.info("resumed at iteration %d (the replay cut at row %d)", done_iterations, int(replay.size) - 1)
-    log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step",
-             rl_config.method, rl_config.preset, param_count(learner[0].actor) / 1e6,
-             param_count(learner[0].critic) / 1e6, rl_config.num_worlds, iterations, rl_config.utd)
+    log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step; "
+             "worlds and batch split over %d devices", rl_config.method, rl_config.preset,
+             param_count(learner[0].actor) / 1e6, param_count(learner[0].critic) / 1e6, rl_config.num_worlds,
+             iterations, rl_config.utd, parallel.mesh().size)
     metrics_path = run_dir / "metrics.jsonl"
     truncate_metrics(metrics_path, "iteration", done_iterations)
-    # Every input committed to the device, as the iteration's outputs are: a mix of fresh (uncommitted) and
-    # computed (committed) arrays lowers to another executable than the all-committed carry of the second
-    # iteration, which compiled the iteration twice per run (15 s each for the test's tiny networks).
-    device = jax.devices()[0]
-    frozen, demos, carry, learner = jax.device_put((frozen, demos, carry, learner), device)
+    frozen, demos, carry, learner = online.place(frozen, demos, carry, learner)
     bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method)
     window = {"reward": [], "episodes": 0.0, "successes": 0.0}
     tick = time.perf_counter()
