@@ -13,15 +13,31 @@ import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from vital_jax import parallel  # noqa: E402
 from vital_jax.envs import Batched, env_preset, episode_steps, experts, make_env  # noqa: E402
 
 EXPERT_HZ = 30.0
 MATMUL_SIZE, MATMUL_REPEATS = 2048, 3
 
 
+def add_distributed_arguments(parser) -> None:
+    """--coordinator, --num-processes, --process-id: a multi-process run (`start_processes`)."""
+    group = parser.add_argument_group("multi-process (one mesh over the devices of every process)")
+    group.add_argument("--coordinator", default=None, help="host:port of process 0 (or JAX_COORDINATOR_ADDRESS)")
+    group.add_argument("--num-processes", type=int, default=None, help="(or JAX_NUM_PROCESSES)")
+    group.add_argument("--process-id", type=int, default=None, help="this process, 0.. (or JAX_PROCESS_ID)")
+
+
+def start_processes(args) -> None:
+    """Joins the multi-process run the arguments of `add_distributed_arguments` name, if any."""
+    parallel.initialize(args.coordinator, args.num_processes, args.process_id)
+
+
 def setup_logging() -> logging.Logger:
+    """INFO logs from the first process, warnings only from the others (`start_processes` first)."""
     # force: importing Orbax installs a root handler that would swallow this configuration.
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", force=True)
+    level = logging.INFO if parallel.is_main() else logging.WARNING
+    logging.basicConfig(level=level, format="%(asctime)s %(name)s: %(message)s", force=True)
     logging.getLogger("absl").setLevel(logging.WARNING)  # Orbax logs every save and restore at INFO
     return logging.getLogger(Path(sys.argv[0]).stem)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import setup_logging
+from common import add_distributed_arguments, setup_logging, start_processes
 
 from vital_jax import config as config_io
 from vital_jax.agents import bc
@@ -37,11 +37,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=None,
                         help="train these seeds at once, into OUT/seed<S> (default: the config's seed, into OUT)")
     parser.add_argument("--seed-batch", type=int, default=1, help="seeds vmapped at a time (with --seeds)")
+    add_distributed_arguments(parser)
     args = parser.parse_args()
     if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
         parser.error(f"--seeds {args.seeds}: the seeds must be distinct")
     if args.seed_batch < 1:
         parser.error(f"--seed-batch {args.seed_batch}: at least 1")
+    start_processes(args)
     log = setup_logging()
     config = bc.bc_preset(args.preset, args.method, len(read_metadata(args.data)["action_names"]))
     config = config_io.override(config, args.set)

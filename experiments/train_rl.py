@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import setup_logging
+from common import add_distributed_arguments, setup_logging, start_processes
 
 from vital_jax import config as config_io
 from vital_jax.agents import residual
@@ -30,7 +30,9 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=None, help="demonstrations for RLPD (default: the BC data)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
+    add_distributed_arguments(parser)
     args = parser.parse_args()
+    start_processes(args)
     log = setup_logging()
     config = config_io.override(residual.rl_preset(args.preset, args.method), args.set)
     train_rl(config, args.task, args.bc, args.out, args.data)

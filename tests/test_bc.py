@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -195,6 +196,51 @@ def test_bc_on_four_host_devices_equals_one_and_restores_on_one(data_dir, tmp_pa
     assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves(restored))
     for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(reference)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)  # atol: a tenth of an Adam step (above)
+
+
+# One process of a multi-process BC run: joins the run (`parallel.initialize`, as the training scripts'
+# --coordinator flags do), trains, and saves the parameters it ends with.
+PROCESS = """
+import json, sys
+from pathlib import Path
+import jax, numpy as np
+from vital_jax import config as config_io, parallel
+from vital_jax.agents import bc
+from vital_jax.train import train_bc
+coordinator, process, data, out, overrides = sys.argv[1], int(sys.argv[2]), sys.argv[3], Path(sys.argv[4]), sys.argv[5:]
+parallel.initialize(coordinator, 2, process)
+assert (jax.process_count(), jax.device_count()) == (2, 2)
+state = train_bc(config_io.override(bc.bc_preset("cpu", "visk", 5), overrides), "pick", Path(data), out, eval_settings=())
+np.savez(out.parent / f"process{process}.npz", *[np.asarray(x) for x in jax.tree.leaves(state.params)])
+"""
+
+
+def test_bc_in_two_processes_equals_one(data_dir, tmp_path):
+    """Multi-host on this machine: two CPU processes (one device each, collectives over gloo, coordinator on a
+    free local port) train one run, each batch split between them; both end with the single process's
+    parameters, the first alone writes the run's files, and the checkpoint Orbax wrote once restores here."""
+    overrides = TINY_OVERRIDES + ["iterations=6", "log_every=1", "checkpoint_every=3"]
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    command = [sys.executable, "-c", PROCESS, f"127.0.0.1:{port}"]
+    processes = [subprocess.Popen(command + [str(i), str(data_dir), str(tmp_path / "two"), *overrides],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    errors = [p.communicate(timeout=400)[1] for p in processes]
+    assert [p.returncode for p in processes] == [0, 0], errors
+    reference = train_bc(config_io.override(bc.bc_preset("cpu", "visk", 5), overrides), "pick", data_dir,
+                         tmp_path / "one", eval_settings=())
+    two, one = _losses(tmp_path / "two"), _losses(tmp_path / "one")
+    assert [s for s, _ in two] == [s for s, _ in one] == list(range(1, 7))
+    np.testing.assert_allclose([loss for _, loss in two], [loss for _, loss in one], rtol=1e-5)
+    assert sorted(p.name for p in (tmp_path / "two" / "checkpoints").iterdir()) == ["3", "6"]
+    for process in range(2):
+        params = np.load(tmp_path / f"process{process}.npz")
+        for i, leaf in enumerate(jax.tree.leaves(reference.params)):
+            np.testing.assert_allclose(params[f"arr_{i}"], leaf, rtol=1e-4, atol=1e-5)  # a tenth of an Adam step
+    restored = bc.load(tmp_path / "two")[1]
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(reference.params)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
 def test_resume_drops_a_torn_metrics_line_and_a_killed_save(tmp_path):

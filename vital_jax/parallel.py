@@ -14,11 +14,16 @@ refused; a host callback would run once, on the first device, with every world).
 program per device on that device's worlds (`jax.shard_map`), so a host callback receives its device's slice
 (in a multi-process run, the worlds of its own process), and `on_first_device` runs the one piece that keeps a
 single copy of its state for the whole batch (the Warp renderer's buffers and BVH) on the gathered batch.
+
+Several processes (hosts) make one mesh after `initialize`: every process runs the same program on the same
+global arrays, owns its devices' slices of a split batch (its worlds, its share of a learner batch), and
+only the first (`is_main`) writes a run's files; Orbax writes each checkpoint once.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +31,34 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 DATA = "data"
+
+
+def initialize(coordinator: str | None = None, num_processes: int | None = None,
+               process_id: int | None = None) -> None:
+    """Joins a multi-process run (`jax.distributed.initialize`) when a coordinator address ("host:port") is
+    given, here or as JAX_COORDINATOR_ADDRESS, with the process count and this process's index from the
+    arguments or JAX_NUM_PROCESSES / JAX_PROCESS_ID; without one, a single process (nothing to do). Call it
+    before anything touches a device. On CPUs the processes' collectives go through gloo."""
+    coordinator = coordinator or os.environ.get("JAX_COORDINATOR_ADDRESS")
+    if not coordinator:
+        return
+    if num_processes is None and "JAX_NUM_PROCESSES" in os.environ:
+        num_processes = int(os.environ["JAX_NUM_PROCESSES"])
+    if process_id is None and "JAX_PROCESS_ID" in os.environ:
+        process_id = int(os.environ["JAX_PROCESS_ID"])
+    if num_processes is None or process_id is None:
+        raise ValueError(f"coordinator {coordinator}: give the number of processes and this process's id "
+                         "(--num-processes, --process-id, or JAX_NUM_PROCESSES, JAX_PROCESS_ID)")
+    if not 0 <= process_id < num_processes:
+        raise ValueError(f"process_id {process_id} is not in 0..{num_processes - 1}")
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")  # the default; collectives across processes
+    jax.distributed.initialize(coordinator, num_processes, process_id)
+
+
+def is_main() -> bool:
+    """Whether this process writes the run's files and logs (the first process; the only one alone, asked
+    without starting a backend)."""
+    return not jax.distributed.is_initialized() or jax.process_index() == 0
 
 
 @functools.cache

@@ -29,8 +29,9 @@ class Checkpointer:
         options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
                                                enable_async_checkpointing=False)
         directory = Path(run_dir).resolve() / "checkpoints"
-        # A save killed midway leaves Orbax's temporary directory; it is never a checkpoint, so it goes.
-        for torn in directory.glob(f"*{TMP_MARKER}*") if directory.is_dir() else ():
+        # A save killed midway leaves Orbax's temporary directory; it is never a checkpoint, so it goes. With
+        # several processes Orbax writes once, from the first, and so this cleaning.
+        for torn in directory.glob(f"*{TMP_MARKER}*") if directory.is_dir() and parallel.is_main() else ():
             shutil.rmtree(torn, ignore_errors=True)
         self.manager = ocp.CheckpointManager(directory, options=options)
 
@@ -93,7 +94,8 @@ def read_run_json(run_dir: Path, name: str) -> dict:
 
 def start_run(run_dir: Path, record: dict, identity: tuple[str, ...], stats_from: Path) -> None:
     """Writes RUN/config.json (`record`) and copies `stats_from` to RUN/stats.json, or, when the run exists,
-    checks that its `identity` keys match `record` (a resumed run must be the same run): RunMismatch if not."""
+    checks that its `identity` keys match `record` (a resumed run must be the same run): RunMismatch if not.
+    Only the first process of a multi-process run writes (every process checks)."""
     run_dir = Path(run_dir)
     path = run_dir / "config.json"
     if path.exists():
@@ -103,6 +105,8 @@ def start_run(run_dir: Path, record: dict, identity: tuple[str, ...], stats_from
             raise RunMismatch(f"{run_dir} holds a run with a different {', '.join(differ)}; choose another --out "
                               f"or the same arguments to resume it")
         return
+    if not parallel.is_main():
+        return
     run_dir.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=2) + "\n")
     shutil.copy(stats_from, run_dir / "stats.json")
@@ -110,9 +114,9 @@ def start_run(run_dir: Path, record: dict, identity: tuple[str, ...], stats_from
 
 def truncate_metrics(path: Path, key: str, last: int) -> None:
     """Drops the records of RUN/metrics.jsonl whose `key` (step, iteration) is past `last`: a resumed run
-    recomputes them from the checkpoint at `last`."""
+    recomputes them from the checkpoint at `last`. The first process's work in a multi-process run."""
     path = Path(path)
-    if not path.exists():
+    if not path.exists() or not parallel.is_main():
         return
     lines = path.read_text().splitlines()
     records = []

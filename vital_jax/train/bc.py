@@ -97,14 +97,18 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
 
     envs = {s: eval_env(task, s, env_config, EVAL_WORLDS) for s in eval_settings}
     act, init_policy = bc_actor(config)
-    bar = tqdm(range(start_step, config.iterations), initial=start_step, total=config.iterations, desc="bc")
+    main = parallel.is_main()  # of several processes, the first writes the metrics
+    bar = tqdm(range(start_step, config.iterations), initial=start_step, total=config.iterations, desc="bc",
+               disable=not main)
     tick, since = time.perf_counter(), 0
     with contextlib.ExitStack() as stack:
-        files = {seed: stack.enter_context((directory / "metrics.jsonl").open("a")) for seed, directory in runs.items()}
+        files = {seed: stack.enter_context((directory / "metrics.jsonl").open("a")) for seed, directory in runs.items()
+                 if main}
 
         def write(seed: int, record: dict) -> None:
-            files[seed].write(json.dumps(record) + "\n")
-            files[seed].flush()
+            if main:
+                files[seed].write(json.dumps(record) + "\n")
+                files[seed].flush()
 
         for step in bar:
             groups, metrics = map(list, zip(*[bc.train_step_seeds(config, group, arrays) for group in groups]))
@@ -123,7 +127,7 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
                 bar.set_postfix(loss=f"{float(np.mean(losses)):.4f}", samples_per_s=f"{rate * len(runs):.0f}")
             if config.eval_every and (done % config.eval_every == 0 or done == config.iterations):
                 for i, seed in enumerate(runs):
-                    state = jax.device_get(seed_state(i))  # host copies: the evaluation runs on one device
+                    state = seed_state(i)  # replicated: the evaluation's worlds split over the mesh
                     for setting, env in envs.items():
                         result = evaluate(env, act, init_policy, config.eval_episodes, seed=EVAL_SEED_OFFSET + seed,
                                           params=(state.params, state.normaliser))

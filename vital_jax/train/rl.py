@@ -9,6 +9,7 @@ the learner continues where it was).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -86,10 +87,12 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
     metrics_path = run_dir / "metrics.jsonl"
     truncate_metrics(metrics_path, "iteration", done_iterations)
     frozen, demos, carry, learner = online.place(frozen, demos, carry, learner)
-    bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method)
+    main = parallel.is_main()  # of several processes, the first writes the metrics
+    bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method,
+               disable=not main)
     window = {"reward": [], "episodes": 0.0, "successes": 0.0}
     tick = time.perf_counter()
-    with metrics_path.open("a") as metrics_file:
+    with metrics_path.open("a") if main else contextlib.nullcontext() as metrics_file:
         for it in bar:
             carry, learner, metrics = online.iteration(env, frozen, demos, carry, learner, it * rl_config.num_worlds)
             metrics = jax.device_get(metrics)
@@ -107,8 +110,9 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
                           **{k: float(metrics[k]) for k in ("critic_loss", "actor_loss", "q", "noise_std")}}
                 if not np.isfinite(record["critic_loss"]):
                     raise FloatingPointError(f"iteration {done}: the critic loss is {record['critic_loss']}")
-                metrics_file.write(json.dumps(record) + "\n")
-                metrics_file.flush()
+                if main:
+                    metrics_file.write(json.dumps(record) + "\n")
+                    metrics_file.flush()
                 bar.set_postfix(ret=f"{record['mean_reward']:.2f}", success=f"{record['success_rate']:.2f}",
                                 updates_per_s=f"{record['updates_per_s']:.0f}")
                 window = {"reward": [], "episodes": 0.0, "successes": 0.0}
