@@ -20,6 +20,7 @@ from pathlib import Path
 
 from common import setup_logging
 
+from vital_jax import parallel
 from vital_jax.data import write_json
 from vital_jax.envs import SETTINGS
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
@@ -57,6 +58,8 @@ def main() -> None:
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     log = setup_logging()
+    worlds = min(args.worlds, args.episodes)
+    parallel.check_divisible("--worlds (at most --episodes)", worlds)  # the worlds split over the mesh
     policy = load_policy(args.checkpoint, ensemble=False if args.no_ensemble else None)
     if args.reach:
         options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
@@ -65,7 +68,7 @@ def main() -> None:
                              "molmo_trust_remote_code": args.molmo_trust_remote_code}}[args.reach]
         result = evaluate_reach(policy.task, policy.act, policy.init, policy.params, setting=args.setting,
                                 localiser=args.reach, episodes=args.episodes,
-                                num_worlds=min(args.worlds, args.episodes), seed=args.seed,
+                                num_worlds=worlds, seed=args.seed,
                                 config=policy_env_config(policy),
                                 **{k: v for k, v in options.items() if v is not None})
         result.pop("groups")
@@ -77,7 +80,7 @@ def main() -> None:
         if args.json:
             write_json(args.json, summary)
         return
-    env = eval_env(policy.task, args.setting, policy_env_config(policy), min(args.worlds, args.episodes))
+    env = eval_env(policy.task, args.setting, policy_env_config(policy), worlds)
     result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params)
     summary = {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": args.setting,
                "episodes": result["episodes"], "successes": result["successes"],

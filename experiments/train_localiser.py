@@ -29,6 +29,7 @@ import jax
 import numpy as np
 
 from vital_jax import config as config_io
+from vital_jax import parallel
 from vital_jax.data import write_json
 from vital_jax.envs import TASKS, Batched, env_preset, make_env
 from vital_jax.envs.core import VisuotactileEnv
@@ -52,7 +53,8 @@ def render(task: str, config: learned.TrainConfig, log) -> tuple[dict, dict, Bat
     rng = np.random.default_rng(config.seed)
     key = jax.random.PRNGKey(config.seed)
     per_start = -(-config.scenes // 2)
-    worlds = min(RENDER_WORLDS, per_start)
+    devices = parallel.mesh().size
+    worlds = min(RENDER_WORLDS, -(-per_start // devices) * devices)  # the worlds split over the mesh
     parts = []
     for base in ("far", "spatial_scene"):
         setting = execute.random_position_setting(base, 16 * config.scenes, rng)  # ~continuous positions
@@ -129,7 +131,7 @@ def main() -> None:
 
     state = learned.init(jax.random.PRNGKey(config.seed), config)
     log.info("heatmap network: %d parameters", param_count(state.params))
-    rgb, pixels = jax.device_put(train["third_rgb"]), jax.device_put(train["pixel"].astype(np.float32))
+    state, rgb, pixels = learned.place_training(config, state, train["third_rgb"], train["pixel"].astype(np.float32))
     args.out.mkdir(parents=True, exist_ok=True)
     train_started = time.time()
     with open(args.out / "metrics.jsonl", "w") as metrics_file:

@@ -164,7 +164,7 @@ def test_training_finds_a_dot():
     images, pixels = _dots(rng, 512)
     config = learned.TrainConfig(localiser=TINY, steps=300, batch_size=32, learning_rate=5e-3)
     state = learned.init(jax.random.PRNGKey(0), config)
-    rgb, targets = jnp.asarray(images), jnp.asarray(pixels, jnp.float32)
+    state, rgb, targets = learned.place_training(config, state, images, pixels.astype(np.float32))
     for _ in range(config.steps):
         state, metrics = learned.train_step(config, state, rgb, targets)
     test_images, test_pixels = _dots(rng, 64)

@@ -1,4 +1,5 @@
-"""Closed-loop evaluation in the simulator: N episodes of a one-world actor, vectorised over worlds."""
+"""Closed-loop evaluation in the simulator: N episodes of a one-world actor, vectorised over worlds (split over
+the device mesh by `Batched`: each device steps its own worlds; the parameters replicated)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import dataclasses
 import jax
 
 from vital_jax import config as config_io
+from vital_jax import parallel
 from vital_jax.envs import Batched, EnvConfig, episode_steps, make_env
 from vital_jax.envs.rollout import jit_rollout, split_episodes
 from vital_jax.policy.load import LoadedPolicy
@@ -30,6 +32,7 @@ def evaluate(env: Batched, act, init_policy, episodes: int, seed: int = 0, param
     Returns {episodes, successes, success_rate, lengths (steps to success, or the full episode),
     episodes_data (the recorded episodes, numpy, for videos)}."""
     steps = episode_steps(env.env)
+    params = parallel.replicate(params)  # beside the worlds on every device, wherever they were
     rng = jax.random.PRNGKey(seed)
     recorded = []
     while len(recorded) < episodes:

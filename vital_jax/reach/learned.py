@@ -35,6 +35,7 @@ import optax
 from flax import linen as nn
 from flax import struct
 
+from vital_jax import parallel
 from vital_jax.runs import Checkpointer, read_run_json
 from vital_jax.augment import AugmentConfig, colour_jitter
 from vital_jax.config import from_dict, to_dict
@@ -215,18 +216,26 @@ def init(rng: jax.Array, config: TrainConfig) -> LocaliserState:
 def train_step(config: TrainConfig, state: LocaliserState, rgb: jax.Array,
                pixels: jax.Array) -> tuple[LocaliserState, dict]:
     """Samples a batch from the on-device training set (rgb uint8 (N, S, S, 3), pixels (N, 2)), jitters its
-    colours and takes one Adam step — one compiled step."""
+    colours and takes one Adam step — one compiled step. The batch is split over the device mesh (the state
+    and the training set replicated: `place_training`), so the gradient is all-reduced."""
     rng, k_sample, k_jitter = jax.random.split(state.rng, 3)
     index = jax.random.randint(k_sample, (config.batch_size,), 0, rgb.shape[0])
-    images = rgb[index].astype(jnp.float32) / 255.0
+    images, targets = parallel.shard_batch((rgb[index].astype(jnp.float32) / 255.0, pixels[index]))
     if config.jitter.colour_jitter:
         images = colour_jitter(k_jitter, images, config.jitter)
     (loss, metrics), grads = jax.value_and_grad(functools.partial(loss_fn, config.localiser), has_aux=True)(
-        state.params, images, pixels[index])
+        state.params, images, targets)
     updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics = {"loss": loss, **metrics}
     return state.replace(step=state.step + 1, params=params, opt_state=opt_state, rng=rng), metrics
+
+
+def place_training(config: TrainConfig, state: LocaliserState, rgb: np.ndarray, pixels: np.ndarray):
+    """(state, rgb, pixels) replicated over the mesh for `train_step`; a batch_size that does not divide by
+    the device count is refused (ValueError)."""
+    parallel.check_divisible("batch_size", config.batch_size)
+    return parallel.replicate((state, rgb, pixels))
 
 
 def predict_batched(config: LocaliserConfig, params, rgb: np.ndarray, batch_size: int = 256):
