@@ -4,7 +4,7 @@ TASK ?= usb
 EPISODES ?= 32
 RUN ?= runs/$(TASK)
 
-.PHONY: install train baselines ablation chaos test bench blind-push show clean
+.PHONY: install train baselines ablation chaos test bench gpu-check blind-push show clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -103,6 +103,11 @@ test: install
 
 bench: install
 	$(PY) experiments/bench_env.py --task $(TASK) --json $(RUN)/bench_env.json
+
+# On a machine with an NVIDIA GPU: the CUDA extra, the jit step tests on the GPU, benchmarks at GPU sizes (about
+# 10 minutes; README, "Devices: one mesh, one code path"). Untested so far: no GPU has been lent to this project.
+gpu-check: install
+	bash experiments/gpu_check.sh runs/gpu_check
 
 # Can a straight push seat a tool from off the hole's axis? (README, "Physics")
 blind-push: install
