@@ -6,7 +6,8 @@ Times the whole compiled `train_step` (sampling from the on-device dataset, augm
 backward, Adam) at each preset's batch size and image size. Records: `preset`, `method`, `batch`,
 `image_size`, `params`, `seeds` (0: the plain step), `seed_batch`, `samples_per_s` (of all seeds),
 `flops_per_sample` (XLA's count for the network's forward + backward; augmentation and the optimiser
-excluded), `peak_fraction` (achieved FLOP/s over the measured fp32 matmul peak), `compile_s`.
+excluded), `peak_fraction` (achieved FLOP/s over the measured fp32 matmul peak), `compile_s`, `devices` (the
+mesh each batch is split over, as in train_bc; `--host-devices N` forces N CPU host devices).
 
 `--parts` also profiles the cpu preset's step part by part, each part jit-compiled and timed alone at the
 preset's batch: sampling the batch, augmentation, the image encoder's forward + backward, the tactile MLP's,
@@ -23,12 +24,13 @@ import time
 from pathlib import Path
 
 from bench_data import synthetic_dataset
-from common import matmul_gflops, setup_logging
+from common import add_device_arguments, matmul_gflops, setup_logging, use_host_devices
 
 import jax
 import jax.numpy as jnp
 import optax
 
+from vital_jax import parallel
 from vital_jax.agents import bc
 from vital_jax.data import load_dataset, sample_batch, write_json
 from vital_jax.models import BCPolicy, compiled_cost, param_count, train_step_flops_per_sample
@@ -39,8 +41,9 @@ def bench(preset: str, method: str, data_dir: Path, steps: int, seeds: int = 0, 
     `samples_per_s` counts the samples of all seeds."""
     config = bc.bc_preset(preset, method, action_dim=4)
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
-    arrays = jax.device_put(data.arrays)
-    states = [bc.init(jax.random.PRNGKey(seed), config, data.normaliser()) for seed in range(max(seeds, 1))]
+    arrays = parallel.replicate(data.arrays)  # as train_bc places them: the batch split over the mesh
+    states = parallel.replicate([bc.init(jax.random.PRNGKey(seed), config, data.normaliser())
+                                 for seed in range(max(seeds, 1))])
     params = param_count(states[0].params)
     if seeds:  # as train_bc steps them: groups of seed_batch stacked states, one call of the vmapped step each
         state = [bc.stack_states(states[i:i + seed_batch]) for i in range(0, seeds, seed_batch)]
@@ -60,7 +63,8 @@ def bench(preset: str, method: str, data_dir: Path, steps: int, seeds: int = 0, 
     rate = steps * config.batch_size * max(seeds, 1) / (time.perf_counter() - start)
     return {"preset": preset, "method": method, "batch": config.batch_size, "image_size": config.model.image_size,
             "params": params, "samples_per_s": rate, "flops_per_sample": train_step_flops_per_sample(config.model),
-            "compile_s": compile_s, "steps": steps, "seeds": seeds, "seed_batch": seed_batch if seeds else 0}
+            "compile_s": compile_s, "steps": steps, "seeds": seeds, "seed_batch": seed_batch if seeds else 0,
+            "devices": jax.device_count()}
 
 
 def _time_part(name: str, function, args: tuple, repeats: int, peak: float) -> dict:
@@ -142,7 +146,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=0,
                         help="also time bc.train_step_seeds: one seed, and this many in groups of one and "
                              "all in one group")
+    add_device_arguments(parser)
     args = parser.parse_args()
+    use_host_devices(args)
     log = setup_logging()
     peak = matmul_gflops()
     log.info("fp32 matmul peak: %.0f GFLOP/s", peak)

@@ -11,7 +11,8 @@ Rows with resolution 0 time the same steps without the camera: `jax.vmap(env.ste
 and reward only, so the gap to the rendered rows is the cost of rendering. Rows with backend "mujoco_c" run
 the same MJCF in plain MuJoCo C, physics alone, with the same control sequence and no env around it (the
 ceiling the "native" backend is measured against): an `mujoco.mj_step` loop on one MjData, and
-`mujoco.rollout` over a batch of 64 with 2 threads. A "matmul" record gives this machine's
+`mujoco.rollout` over a batch of 64 with 2 threads. Every record carries `devices`: the mesh
+the worlds are split over (`--host-devices N` forces N CPU host devices). A "matmul" record gives this machine's
 fp32 peak (a 2048^3 jit-compiled matmul, best of a few) to quote the throughput against.
 
     experiments/bench_env.py --task usb --json runs/usb/bench_env.json [--batches 1 16 64]
@@ -35,8 +36,9 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from common import MATMUL_SIZE, matmul_gflops, timed
+from common import MATMUL_SIZE, add_device_arguments, matmul_gflops, timed, use_host_devices
 
+from vital_jax import parallel
 from vital_jax.envs import TASKS, Batched, env_preset, make_env
 
 DOWN = 0.002  # m per control step (12 mm/s at 6 Hz): over 50 steps the plug reaches the hub and touches it
@@ -66,8 +68,8 @@ def bench_mjx(env, num_steps: int, render: bool):
     if render:
         batched = Batched(env)
         reset, step = jax.jit(batched.reset), jax.jit(batched.step)
-    else:
-        reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    else:  # the worlds split over the mesh as Batched splits them
+        reset, step = (jax.jit(parallel.split(jax.vmap(f))) for f in (env.reset, env.step))
     n = env.num_worlds
     actions = jnp.tile(jnp.asarray(fixed_action(env)), (n, 1))
     state, reset_s = timed(reset, jax.random.split(jax.random.key(0), n))
@@ -122,12 +124,14 @@ def main():
                         choices=["native", "warp", "jax"])
     parser.add_argument("--steps", type=int, default=50, help="timed control steps per configuration")
     parser.add_argument("--control-hz", type=float, default=6.0)
+    add_device_arguments(parser)
     args = parser.parse_args()
+    use_host_devices(args)
 
     device = jax.devices()[0]
     common = {"task": args.task, "control_hz": args.control_hz, "steps": args.steps, "cpu_count": os.cpu_count(),
               "jax_version": jax.__version__, "mujoco_version": mujoco.__version__,
-              "jax_device": device.device_kind, "platform": platform.platform()}
+              "jax_device": device.device_kind, "devices": jax.device_count(), "platform": platform.platform()}
     records = []
 
     def add(record: dict, substeps: int) -> None:

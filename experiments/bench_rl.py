@@ -6,7 +6,7 @@ Batches come from a filled feature replay through the same n-step sampler as tra
 the cpu preset's replay). For the paper preset's pixel replay, each sampled batch is also augmented and
 encoded by the frozen ResNet; that cost is not in these numbers (see bench_bc.py for the encoder's).
 Records: `preset`, `method`, `utd`, `batch`, `critic_members`, `updates_per_s` (critic updates per second),
-`compile_s`.
+`compile_s`, `devices` (the mesh each batch is split over; `--host-devices N` forces N CPU host devices).
 """
 
 from __future__ import annotations
@@ -15,11 +15,12 @@ import argparse
 import time
 from pathlib import Path
 
-from common import setup_logging
+from common import add_device_arguments, setup_logging, use_host_devices
 
 import jax
 import jax.numpy as jnp
 
+from vital_jax import parallel
 from vital_jax.agents import residual
 from vital_jax.data import write_json
 from vital_jax.data.replay import Replay, n_step_sample
@@ -52,11 +53,12 @@ def bench(preset: str, method: str, repeats: int) -> dict:
         rows = jnp.arange(config.batch_size)
         pick = jax.random.randint(k_obs, (config.batch_size,), 0, config.feature_copies)
         pick_next = jax.random.randint(k_next, (config.batch_size,), 0, config.feature_copies)
-        return {"features": batch["obs"][rows, pick], "next_features": batch["next_obs"][rows, pick_next],
-                **{k: batch[k] for k in ("base", "next_base", "offset", "return", "bootstrap")}}
+        return parallel.shard_batch({"features": batch["obs"][rows, pick],
+                                     "next_features": batch["next_obs"][rows, pick_next],
+                                     **{k: batch[k] for k in ("base", "next_base", "offset", "return", "bootstrap")}})
 
     update = jax.jit(lambda state: residual.update(config, state, sample_fn, jnp.array(10 ** 6)))
-    state = residual.init(jax.random.PRNGKey(1), config, feature_dim, ACTIONS)
+    state = parallel.replicate(residual.init(jax.random.PRNGKey(1), config, feature_dim, ACTIONS))
     start = time.perf_counter()
     state, metrics = update(state)
     jax.block_until_ready(metrics)
@@ -68,7 +70,7 @@ def bench(preset: str, method: str, repeats: int) -> dict:
     rate = repeats * config.utd / (time.perf_counter() - start)
     return {"preset": preset, "method": method, "utd": config.utd, "batch": config.batch_size,
             "critic_members": config.critic_members, "critic_hidden": list(config.critic_hidden),
-            "updates_per_s": rate, "compile_s": compile_s}
+            "updates_per_s": rate, "compile_s": compile_s, "devices": jax.device_count()}
 
 
 def main() -> None:
@@ -77,7 +79,9 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=list(residual.METHODS), choices=residual.METHODS)
     parser.add_argument("--repeats", type=int, default=10, help="timed update calls (each utd critic updates)")
     parser.add_argument("--json", type=Path, default=None)
+    add_device_arguments(parser)
     args = parser.parse_args()
+    use_host_devices(args)
     log = setup_logging()
     records = [bench(p, m, args.repeats) for p in args.presets for m in args.methods]
     print(f"{'preset':6s} {'method':6s} {'utd':>4s} {'batch':>5s} {'critics':>14s} {'updates/s':>10s}")

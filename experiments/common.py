@@ -33,6 +33,22 @@ def start_processes(args) -> None:
     parallel.initialize(args.coordinator, args.num_processes, args.process_id)
 
 
+def add_device_arguments(parser) -> None:
+    """--host-devices N: split this machine's CPU into N XLA host devices (a mesh of N on one machine, for
+    scaling runs and multi-device checks without accelerators; on a CPU it measures the mesh's overhead)."""
+    parser.add_argument("--host-devices", type=int, default=None,
+                        help="run on N forced CPU host devices (a mesh of N devices on this machine)")
+
+
+def use_host_devices(args) -> None:
+    """Applies --host-devices (before anything touches a device)."""
+    if args.host_devices is not None:
+        if args.host_devices < 1:
+            raise SystemExit(f"--host-devices {args.host_devices}: at least 1")
+        jax.config.update("jax_platforms", "cpu")
+        jax.config.update("jax_num_cpu_devices", args.host_devices)
+
+
 def setup_logging() -> logging.Logger:
     """INFO logs from the first process, warnings only from the others (`start_processes` first)."""
     # force: importing Orbax installs a root handler that would swallow this configuration.
