@@ -7,7 +7,6 @@ import dataclasses
 import functools
 import os
 import shutil
-import subprocess
 import tempfile
 
 import jax
@@ -27,11 +26,10 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
 jax.config.update("jax_compilation_cache_dir", _JIT_CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
-def run_on_host_devices(command: list[str], devices: int = 4) -> subprocess.CompletedProcess:
-    """Runs `command` in a subprocess whose CPU is split into `devices` host devices (XLA's
-    --xla_force_host_platform_device_count): a mesh of several devices on this machine. Its output is captured."""
-    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
-    return subprocess.run(command, env=env, capture_output=True, text=True)
+def host_devices_env(devices: int = 4, **variables: str) -> dict[str, str]:
+    """The environment of a subprocess whose CPU is split into `devices` host devices (XLA's
+    --xla_force_host_platform_device_count): a mesh of several devices on this machine; `variables` added."""
+    return {**os.environ, **variables, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
 
 
 TEST_IMAGE = 32

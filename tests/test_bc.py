@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from conftest import run_on_host_devices
+from conftest import host_devices_env
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
@@ -177,31 +177,11 @@ def test_a_sigkilled_training_process_resumes_to_the_same_parameters(data_dir, t
     assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, whole)))
 
 
-def test_bc_on_four_host_devices_equals_one_and_restores_on_one(data_dir, tmp_path):
-    """The mesh: train_bc.py on 4 forced host devices (each batch split 4 ways, the gradient all-reduced by
-    XLA) against the same run on this process's one device; its checkpoint restores here, on one."""
-    overrides = TINY_OVERRIDES + ["iterations=6", "log_every=1", "checkpoint_every=3"]
-    config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
-    assert config == tiny("visk")  # the suite's compiled step
-    command = [sys.executable, str(chaos.ROOT / "experiments" / "train_bc.py"), "--task", "pick", "--method", "visk",
-               "--data", str(data_dir), "--out", str(tmp_path / "four"), "--eval-setting", "--set", *overrides]
-    done = run_on_host_devices(command)
-    assert done.returncode == 0, done.stderr
-    assert "batch split over 4 devices" in done.stderr
-    train_bc(config, "pick", data_dir, tmp_path / "one", eval_settings=())
-    four, one = _losses(tmp_path / "four"), _losses(tmp_path / "one")
-    assert [s for s, _ in four] == [s for s, _ in one] == list(range(1, 7))
-    np.testing.assert_allclose([loss for _, loss in four], [loss for _, loss in one], rtol=1e-5)
-    restored, reference = bc.load(tmp_path / "four")[1], bc.load(tmp_path / "one")[1]
-    assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves(restored))
-    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(reference)):
-        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)  # atol: a tenth of an Adam step (above)
-
-
 # One process of a multi-process BC run: joins the run (`parallel.initialize`, as the training scripts'
 # --coordinator flags do), trains, and saves the parameters it ends with.
 PROCESS = """
-import json, sys
+import logging, sys
+sys.path.insert(0, sys.argv.pop(1))  # this checkout's vital_jax
 from pathlib import Path
 import jax, numpy as np
 from vital_jax import config as config_io, parallel
@@ -209,38 +189,48 @@ from vital_jax.agents import bc
 from vital_jax.train import train_bc
 coordinator, process, data, out, overrides = sys.argv[1], int(sys.argv[2]), sys.argv[3], Path(sys.argv[4]), sys.argv[5:]
 parallel.initialize(coordinator, 2, process)
-assert (jax.process_count(), jax.device_count()) == (2, 2)
-state = train_bc(config_io.override(bc.bc_preset("cpu", "visk", 5), overrides), "pick", Path(data), out, eval_settings=())
+logging.basicConfig(level=logging.INFO if parallel.is_main() else logging.WARNING, force=True)
+assert (jax.process_count(), jax.local_device_count(), jax.device_count()) == (2, 2, 4)
+config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
+state = train_bc(config, "pick", Path(data), out, eval_settings=())
 np.savez(out.parent / f"process{process}.npz", *[np.asarray(x) for x in jax.tree.leaves(state.params)])
 """
 
 
-def test_bc_in_two_processes_equals_one(data_dir, tmp_path):
-    """Multi-host on this machine: two CPU processes (one device each, collectives over gloo, coordinator on a
-    free local port) train one run, each batch split between them; both end with the single process's
-    parameters, the first alone writes the run's files, and the checkpoint Orbax wrote once restores here."""
+def test_bc_on_two_processes_of_two_devices_equals_one_device(data_dir, tmp_path):
+    """The mesh across hosts, on this machine: two CPU processes of 2 forced host devices each (a mesh of 4;
+    collectives over gloo, the coordinator on a free local port) train one run, each batch split 4 ways and
+    the gradient all-reduced by XLA, against the same run on this process's one device (the suite's compiled
+    step). Both processes end with its parameters (to a tenth of an Adam step), only the first wrote the
+    run's files and logs, and the checkpoint Orbax wrote once restores here, on one device."""
     overrides = TINY_OVERRIDES + ["iterations=6", "log_every=1", "checkpoint_every=3"]
+    config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
+    assert config == tiny("visk")  # the suite's compiled step
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    command = [sys.executable, "-c", PROCESS, f"127.0.0.1:{port}"]
-    processes = [subprocess.Popen(command + [str(i), str(data_dir), str(tmp_path / "two"), *overrides],
+    command = [sys.executable, "-c", PROCESS, str(chaos.ROOT), f"127.0.0.1:{port}"]
+    processes = [subprocess.Popen(command + [str(i), str(data_dir), str(tmp_path / "four"), *overrides],
+                                  env=host_devices_env(2),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(2)]
-    errors = [p.communicate(timeout=400)[1] for p in processes]
+    try:
+        errors = [p.communicate(timeout=400)[1] for p in processes]
+    finally:  # one that failed leaves the other waiting for it
+        for p in processes:
+            p.kill()
     assert [p.returncode for p in processes] == [0, 0], errors
-    reference = train_bc(config_io.override(bc.bc_preset("cpu", "visk", 5), overrides), "pick", data_dir,
-                         tmp_path / "one", eval_settings=())
-    two, one = _losses(tmp_path / "two"), _losses(tmp_path / "one")
-    assert [s for s, _ in two] == [s for s, _ in one] == list(range(1, 7))
-    np.testing.assert_allclose([loss for _, loss in two], [loss for _, loss in one], rtol=1e-5)
-    assert sorted(p.name for p in (tmp_path / "two" / "checkpoints").iterdir()) == ["3", "6"]
-    for process in range(2):
-        params = np.load(tmp_path / f"process{process}.npz")
-        for i, leaf in enumerate(jax.tree.leaves(reference.params)):
-            np.testing.assert_allclose(params[f"arr_{i}"], leaf, rtol=1e-4, atol=1e-5)  # a tenth of an Adam step
-    restored = bc.load(tmp_path / "two")[1]
-    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(reference.params)):
-        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    assert "batch split over 4 devices" in errors[0] and "batch split" not in errors[1]
+    reference = train_bc(config, "pick", data_dir, tmp_path / "one", eval_settings=())
+    four, one = _losses(tmp_path / "four"), _losses(tmp_path / "one")
+    assert [s for s, _ in four] == [s for s, _ in one] == list(range(1, 7))
+    np.testing.assert_allclose([loss for _, loss in four], [loss for _, loss in one], rtol=1e-5)
+    assert sorted(p.name for p in (tmp_path / "four" / "checkpoints").iterdir()) == ["3", "6"]
+    restored = bc.load(tmp_path / "four")[1]
+    assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves(restored))
+    ends = [np.load(tmp_path / f"process{i}.npz") for i in range(2)]
+    for i, (a, b) in enumerate(zip(jax.tree.leaves(restored), jax.tree.leaves(reference.params))):
+        for params in (a, ends[0][f"arr_{i}"], ends[1][f"arr_{i}"]):
+            np.testing.assert_allclose(params, b, rtol=1e-4, atol=1e-5)  # atol: a tenth of an Adam step (above)
 
 
 def test_resume_drops_a_torn_metrics_line_and_a_killed_save(tmp_path):

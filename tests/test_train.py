@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -15,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import EXPERT_HZ, run_on_host_devices
+from conftest import EXPERT_HZ, host_devices_env
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
@@ -156,10 +157,13 @@ def test_rl_on_four_host_devices_equals_one_and_restores_on_one(runs, tmp_path):
     same trajectories and its learner the same networks."""
     command = [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method",
                "vital", "--bc", str(runs.root / "bc"), "--out", str(tmp_path / "four"), "--set", *TINY_RL, *RUN_RL]
-    done = run_on_host_devices(command)
+    done = subprocess.run(command, env=host_devices_env(4, JAX_LOG_COMPILES="1"), capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "split over 4 devices" in done.stderr
+    assert done.stderr.count("Compiling jit(iteration)") == 1  # the placements hold from one iteration to the next
+    compiled = online.iteration._cache_size()
     rl_state, replay = train_rl(runs.rl_config, "pick", runs.root / "bc", tmp_path / "one")
+    assert online.iteration._cache_size() == compiled  # the fixture's executable, reused
     records = [[json.loads(line) for line in (tmp_path / d / "metrics.jsonl").read_text().splitlines()]
                for d in ("four", "one")]
     assert [r["iteration"] for r in records[0]] == [r["iteration"] for r in records[1]] == list(range(1, 21))

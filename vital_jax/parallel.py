@@ -1,4 +1,4 @@
-"""Devices: one `Mesh` over all of them with a `data` axis, and the two placements the programs use.
+"""Devices: one `Mesh` over all of them with a `data` axis, the placements the programs use, several processes.
 
 JAX is the distributed engine: a program is written for one batch, its inputs are placed on the mesh
 (parameters, optimiser state and the on-device dataset replicated; a batch split along `data`), and XLA's

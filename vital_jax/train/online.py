@@ -159,10 +159,15 @@ def iteration(env, frozen: Frozen, demos: Replay | None, carry: Carry, learner, 
 def _placements(carry: Carry, learner):
     """Shardings of the interaction state and the learner: the worlds split over the mesh (the carry along
     its leading world axis, the replay along its second, a world's stream stays on its device), the learner's
-    networks, optimisers and counters replicated."""
+    networks, optimisers and counters replicated. An empty leaf (MuJoCo's `act` of a model without
+    activations) is replicated: XLA returns it so whatever it was given, which would compile the iteration twice."""
     rl_state, replay = learner
-    data = jax.tree.map(lambda _: parallel.batch_sharded(1), replay.data)
-    return (jax.tree.map(lambda _: parallel.batch_sharded(), carry),
+
+    def split(axis):
+        return lambda x: parallel.batch_sharded(axis) if x.size else parallel.replicated()
+
+    data = jax.tree.map(split(1), replay.data)
+    return (jax.tree.map(split(0), carry),
             (jax.tree.map(lambda _: parallel.replicated(), rl_state),
              replay.replace(data=data, size=parallel.replicated())))
 
