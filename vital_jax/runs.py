@@ -50,12 +50,12 @@ class Checkpointer:
 
     def restore(self, templates: dict, step: int | None = None) -> dict:
         """The named pytrees saved at `step` (default: the latest), shaped like `templates` (arrays or
-        jax.ShapeDtypeStruct leaves); any subset of the saved names. Restored replicated over this process's
+        jax.ShapeDtypeStruct leaves); any subset of the saved names. Restored replicated over the mesh's
         devices, so a checkpoint written on N devices restores on one and the other way round."""
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"{self.manager.directory}: no checkpoint to restore")
-        replicated = parallel.replicated()  # on this process's mesh, whatever devices wrote it
+        replicated = parallel.replicated()  # on this run's mesh, whatever devices wrote it
         args = ocp.args.Composite(**{
             name: ocp.args.StandardRestore(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype,
                                                                                       sharding=replicated), tree))
