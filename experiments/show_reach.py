@@ -24,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from vital_jax.data import write_json  # noqa: E402
-from vital_jax.envs import TASKS, env_preset, experts, registry# noqa: E402
+from vital_jax.envs import TASKS, env_preset, experts, registry  # noqa: E402
 from vital_jax.reach import project  # noqa: E402
 from vital_jax.reach.execute import LOCALISERS, evaluate_reach  # noqa: E402
 

@@ -9,6 +9,7 @@ the learner continues where it was).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -20,6 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vital_jax import config as config_io
+from vital_jax import parallel
 from vital_jax.agents import bc, residual
 from vital_jax.data import load_dataset
 from vital_jax.data.replay import replay_cut
@@ -54,6 +56,8 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
               "rl": config_io.to_dict(rl_config), "env": config_io.to_dict(env_config)}
     start_run(run_dir, record, ("task", "rl", "bc_run", "data"), bc_dir / "stats.json")
     frozen = make_frozen(bc_config, rl_config, bc_params, normaliser)
+    parallel.check_divisible("num_worlds", rl_config.num_worlds)
+    parallel.check_divisible("batch_size", rl_config.batch_size)
     env = rl_env(task, env_config, rl_config.num_worlds)
     iterations = -(-rl_config.env_steps // rl_config.num_worlds)
     k_init, k_start, k_demo = jax.random.split(jax.random.PRNGKey(rl_config.seed), 3)
@@ -76,20 +80,19 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
         learner = (rl_state, replay_cut(replay))
         carry = online.start(env, frozen, jax.random.fold_in(k_start, done_iterations))
         log.info("resumed at iteration %d (the replay cut at row %d)", done_iterations, int(replay.size) - 1)
-    log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step",
-             rl_config.method, rl_config.preset, param_count(learner[0].actor) / 1e6,
-             param_count(learner[0].critic) / 1e6, rl_config.num_worlds, iterations, rl_config.utd)
+    log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step; "
+             "worlds and batch split over %d devices", rl_config.method, rl_config.preset,
+             param_count(learner[0].actor) / 1e6, param_count(learner[0].critic) / 1e6, rl_config.num_worlds,
+             iterations, rl_config.utd, parallel.mesh().size)
     metrics_path = run_dir / "metrics.jsonl"
     truncate_metrics(metrics_path, "iteration", done_iterations)
-    # Every input committed to the device, as the iteration's outputs are: a mix of fresh (uncommitted) and
-    # computed (committed) arrays lowers to another executable than the all-committed carry of the second
-    # iteration, which compiled the iteration twice per run (15 s each for the test's tiny networks).
-    device = jax.devices()[0]
-    frozen, demos, carry, learner = jax.device_put((frozen, demos, carry, learner), device)
-    bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method)
+    frozen, demos, carry, learner = online.place(frozen, demos, carry, learner)
+    main = parallel.is_main()  # of several processes, the first writes the metrics
+    bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method,
+               disable=not main)
     window = {"reward": [], "episodes": 0.0, "successes": 0.0}
     tick = time.perf_counter()
-    with metrics_path.open("a") as metrics_file:
+    with metrics_path.open("a") if main else contextlib.nullcontext() as metrics_file:
         for it in bar:
             carry, learner, metrics = online.iteration(env, frozen, demos, carry, learner, it * rl_config.num_worlds)
             metrics = jax.device_get(metrics)
@@ -107,8 +110,9 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
                           **{k: float(metrics[k]) for k in ("critic_loss", "actor_loss", "q", "noise_std")}}
                 if not np.isfinite(record["critic_loss"]):
                     raise FloatingPointError(f"iteration {done}: the critic loss is {record['critic_loss']}")
-                metrics_file.write(json.dumps(record) + "\n")
-                metrics_file.flush()
+                if main:
+                    metrics_file.write(json.dumps(record) + "\n")
+                    metrics_file.flush()
                 bar.set_postfix(ret=f"{record['mean_reward']:.2f}", success=f"{record['success_rate']:.2f}",
                                 updates_per_s=f"{record['updates_per_s']:.0f}")
                 window = {"reward": [], "episodes": 0.0, "successes": 0.0}
