@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 
@@ -36,6 +35,7 @@ from vital_jax.envs.core import VisuotactileEnv
 from vital_jax.envs.tasks import make_task
 from vital_jax.models import param_count
 from vital_jax.reach import execute, learned
+from vital_jax.runs import MetricsLog
 
 RENDER_WORLDS = 256  # worlds per batched reset while rendering the scenes
 FAR_SCENES = 256  # resets of the `far` setting itself for the second report
@@ -136,13 +136,12 @@ def main() -> None:
     state, rgb, pixels = learned.place_training(config, state, train["third_rgb"], train["pixel"].astype(np.float32))
     args.out.mkdir(parents=True, exist_ok=True)
     train_started = time.time()
-    with open(args.out / "metrics.jsonl", "w") as metrics_file:
+    with MetricsLog(args.out, "step") as metrics_log:  # metrics.jsonl and TensorBoard; a new run starts empty
         for step in range(1, config.steps + 1):
             state, metrics = learned.train_step(config, state, rgb, pixels)
             if step % LOG_EVERY == 0 or step == config.steps:
                 record = {"step": step, **{k: float(v) for k, v in jax.device_get(metrics).items()}}
-                metrics_file.write(json.dumps(record) + "\n")
-                metrics_file.flush()
+                metrics_log.write(record)
                 log.info("step %d: loss %.3f (cross-entropy %.3f, offset L1 %.3f cells)", step, record["loss"],
                          record["cross_entropy"], record["offset_l1"])
     train_s = time.time() - train_started

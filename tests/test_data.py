@@ -421,7 +421,7 @@ def test_metrics_log_writes_jsonl_and_tensorboard_and_resumes_at_a_checkpoint(tm
     assert [(r["step"], r["loss"]) for r in records] == [(1, 1.0), (2, 0.5), (3, 0.5)]
     events = read_events(tmp_path / "tensorboard")
     scalars = [(e.step, v.tag, v.simple_value) for e in events for v in e.summary.value]
-    assert {tag for _, tag, _ in scalars} == {"loss"}  # booleans and strings are not scalars
+    assert {tag for _, tag, _ in scalars} == {"loss", "loss/x"}  # booleans, strings not scalars; strings tag
     purge = [i for i, e in enumerate(events) if e.HasField("session_log") and e.session_log.status == 1]
     assert len(purge) == 1 and events[purge[0]].step == 3
     before = [(s, round(v, 6)) for s, _, v in scalars[:4]]

@@ -156,15 +156,17 @@ class MetricsLog:
                                        flush_secs=30, filename_suffix=f".{time.time_ns()}")
 
     def write(self, record: dict) -> None:
-        """Appends `record` (its numbers also as scalars at its step); flushed, so a kill loses at most it."""
+        """Appends `record`, and its numbers as scalars at its step, tagged by name and the record's string values
+        (`eval_success_rate/scene`); flushed, so a kill loses at most this record."""
         if self.file is None:
             return
         self.file.write(json.dumps(record) + "\n")
         self.file.flush()
         step = int(record[self.step_key])
+        groups = [v for v in record.values() if isinstance(v, str)]  # e.g. an evaluation's setting
         for name, value in record.items():
             if name != self.step_key and isinstance(value, (int, float)) and not isinstance(value, bool):
-                self.board.add_scalar(name, value, step)
+                self.board.add_scalar("/".join([name, *groups]), value, step)
 
     def close(self) -> None:
         if self.file is not None:

@@ -2,15 +2,14 @@
 
 RUN/config.json records the task, the dataset (its path relative to the run, and its metadata), the
 resolved BCConfig and the EnvConfig the policy is evaluated in; RUN/stats.json is the dataset's; then
-RUN/metrics.jsonl and RUN/checkpoints/. Running it again on the same directory resumes from the last
-checkpoint with the same subsequent losses (the whole state, rng included, is checkpointed).
+RUN/metrics.jsonl, RUN/tensorboard/ (the same scalars) and RUN/checkpoints/. Running it again on the same
+directory resumes from the last checkpoint with the same subsequent losses (the whole state, rng included, is checkpointed).
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import logging
 import time
 from pathlib import Path
@@ -27,7 +26,7 @@ from vital_jax.envs import EnvConfig, env_preset
 from vital_jax.models import param_count
 from vital_jax.policy.evaluate import eval_env, evaluate
 from vital_jax.policy.visuotactile import bc_actor
-from vital_jax.runs import Checkpointer, relative_path, start_run, truncate_metrics
+from vital_jax.runs import Checkpointer, MetricsLog, relative_path, start_run
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +82,6 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
         state = bc.init(jax.random.PRNGKey(seed), config, data.normaliser())
         checkpointer.drop_after(start_step)
         states.append(checkpointer.restore({"state": state}, start_step)["state"] if start_step else state)
-        truncate_metrics(runs[seed] / "metrics.jsonl", "step", start_step)
     log.info("%s %s preset: %.2fM parameters x %d seeds, %d steps of data, batch split over %d devices%s",
              config.method, config.preset, param_count(states[0].params) / 1e6, len(runs), data.num_steps,
              parallel.mesh().size, f"; resumed from step {start_step}" if start_step else "")
@@ -102,13 +100,12 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
                disable=not main)
     tick, since = time.perf_counter(), 0
     with contextlib.ExitStack() as stack:
-        files = {seed: stack.enter_context((directory / "metrics.jsonl").open("a")) for seed, directory in runs.items()
-                 if main}
+        # metrics.jsonl and TensorBoard per seed, from the resume step on (the first process alone writes)
+        logs = {seed: stack.enter_context(MetricsLog(directory, "step", start_step, write=main))
+                for seed, directory in runs.items()}
 
         def write(seed: int, record: dict) -> None:
-            if main:
-                files[seed].write(json.dumps(record) + "\n")
-                files[seed].flush()
+            logs[seed].write(record)
 
         for step in bar:
             groups, metrics = map(list, zip(*[bc.train_step_seeds(config, group, arrays) for group in groups]))

@@ -2,16 +2,15 @@
 
 RUN/config.json records the task, the BC run and the demonstrations (paths relative to the run), the
 resolved RLConfig and the EnvConfig the worlds ran in (reward scales included); RUN/stats.json is the BC
-run's; then RUN/metrics.jsonl and RUN/checkpoints/ (networks, optimisers, replay buffer, counters, rng).
+run's; then RUN/metrics.jsonl, RUN/tensorboard/ (the same scalars) and RUN/checkpoints/ (networks,
+optimisers, replay buffer, counters, rng).
 Running it again on the same directory resumes from the last checkpoint (the worlds start fresh episodes;
 the learner continues where it was).
 """
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import json
 import logging
 import time
 from pathlib import Path
@@ -28,7 +27,7 @@ from vital_jax.data.replay import replay_cut
 from vital_jax.envs import AutoReset, Batched, EnvConfig, EpisodeLimit, episode_steps, registry
 from vital_jax.models import param_count
 from vital_jax.policy.residual import make_frozen
-from vital_jax.runs import Checkpointer, relative_path, resolve_path, start_run, truncate_metrics
+from vital_jax.runs import Checkpointer, MetricsLog, relative_path, resolve_path, start_run
 from vital_jax.train import online
 
 log = logging.getLogger(__name__)
@@ -84,15 +83,13 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
              "worlds and batch split over %d devices", rl_config.method, rl_config.preset,
              param_count(learner[0].actor) / 1e6, param_count(learner[0].critic) / 1e6, rl_config.num_worlds,
              iterations, rl_config.utd, parallel.mesh().size)
-    metrics_path = run_dir / "metrics.jsonl"
-    truncate_metrics(metrics_path, "iteration", done_iterations)
     frozen, demos, carry, learner = online.place(frozen, demos, carry, learner)
     main = parallel.is_main()  # of several processes, the first writes the metrics
     bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method,
                disable=not main)
     window = {"reward": [], "episodes": 0.0, "successes": 0.0}
     tick = time.perf_counter()
-    with metrics_path.open("a") if main else contextlib.nullcontext() as metrics_file:
+    with MetricsLog(run_dir, "iteration", done_iterations, write=main) as metrics_log:  # and TensorBoard
         for it in bar:
             carry, learner, metrics = online.iteration(env, frozen, demos, carry, learner, it * rl_config.num_worlds)
             metrics = jax.device_get(metrics)
@@ -110,9 +107,7 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
                           **{k: float(metrics[k]) for k in ("critic_loss", "actor_loss", "q", "noise_std")}}
                 if not np.isfinite(record["critic_loss"]):
                     raise FloatingPointError(f"iteration {done}: the critic loss is {record['critic_loss']}")
-                if main:
-                    metrics_file.write(json.dumps(record) + "\n")
-                    metrics_file.flush()
+                metrics_log.write(record)
                 bar.set_postfix(ret=f"{record['mean_reward']:.2f}", success=f"{record['success_rate']:.2f}",
                                 updates_per_s=f"{record['updates_per_s']:.0f}")
                 window = {"reward": [], "episodes": 0.0, "successes": 0.0}
