@@ -104,9 +104,6 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
         logs = {seed: stack.enter_context(MetricsLog(directory, "step", start_step, write=main))
                 for seed, directory in runs.items()}
 
-        def write(seed: int, record: dict) -> None:
-            logs[seed].write(record)
-
         for step in bar:
             groups, metrics = map(list, zip(*[bc.train_step_seeds(config, group, arrays) for group in groups]))
             since += 1
@@ -119,8 +116,8 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
                 for i, seed in enumerate(runs):
                     if not np.isfinite(losses[i]):
                         raise FloatingPointError(f"step {done}, seed {seed}: the loss is {losses[i]}")
-                    write(seed, {"step": done, "loss": float(losses[i]), "grad_norm": float(grad_norms[i]),
-                                 "samples_per_s": rate})
+                    logs[seed].write({"step": done, "loss": float(losses[i]), "grad_norm": float(grad_norms[i]),
+                                      "samples_per_s": rate})
                 bar.set_postfix(loss=f"{float(np.mean(losses)):.4f}", samples_per_s=f"{rate * len(runs):.0f}")
             if config.eval_every and (done % config.eval_every == 0 or done == config.iterations):
                 for i, seed in enumerate(runs):
@@ -128,8 +125,8 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
                     for setting, env in envs.items():
                         result = evaluate(env, act, init_policy, config.eval_episodes, seed=EVAL_SEED_OFFSET + seed,
                                           params=(state.params, state.normaliser))
-                        write(seed, {"step": done, "eval_setting": setting,
-                                     "eval_success_rate": result["success_rate"]})
+                        logs[seed].write({"step": done, "eval_setting": setting,
+                                          "eval_success_rate": result["success_rate"]})
                         log.info("step %d, seed %d: %s success %d/%d", done, seed, setting, result["successes"],
                                  result["episodes"])
                 tick, since = time.perf_counter(), 0
