@@ -17,7 +17,8 @@ from pathlib import Path
 
 from common import setup_logging
 
-from vital_jax.data import write_json
+from vital_jax.envs.names import SETTING_NAMES
+
 
 METHODS = ("baku", "visk", "vital_bc", "vital", "visual_residual")
 NAMES = {"baku": "BAKU (vision)", "visk": "ViSk (vision + touch)", "vital_bc": "ViTaL-BC",
@@ -52,11 +53,17 @@ def markdown(task: str, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True)
-    parser.add_argument("--setting", default="in_domain")
-    args = parser.parse_args()
+    parser.add_argument("--setting", default="in_domain", choices=SETTING_NAMES)
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    from vital_jax.data import write_json
+
     log = setup_logging()
     rows = records(args.run, args.setting)
     task = json.loads((args.run / "eval" / f"vital_{args.setting}.json").read_text())["task"]

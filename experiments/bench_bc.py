@@ -23,22 +23,20 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_data import synthetic_dataset
 from common import add_device_arguments, matmul_gflops, setup_logging, use_host_devices
 
-import jax
-import jax.numpy as jnp
-import optax
-
-from vital_jax import parallel
-from vital_jax.agents import bc
-from vital_jax.data import load_dataset, sample_batch, write_json
-from vital_jax.models import BCPolicy, compiled_cost, param_count, train_step_flops_per_sample
+from vital_jax.agents.config import BC_METHODS
 
 
 def bench(preset: str, method: str, data_dir: Path, steps: int, seeds: int = 0, seed_batch: int = 1) -> dict:
     """The plain `train_step` (seeds 0), or `train_step_seeds` on `seeds` states in groups of `seed_batch`;
     `samples_per_s` counts the samples of all seeds."""
+    import jax
+    from vital_jax import parallel
+    from vital_jax.agents import bc
+    from vital_jax.data import load_dataset
+    from vital_jax.models import param_count, train_step_flops_per_sample
+
     config = bc.bc_preset(preset, method, action_dim=4)
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
     arrays = parallel.replicate(data.arrays)  # as train_bc places them: the batch split over the mesh
@@ -68,6 +66,9 @@ def bench(preset: str, method: str, data_dir: Path, steps: int, seeds: int = 0, 
 
 
 def _time_part(name: str, function, args: tuple, repeats: int, peak: float) -> dict:
+    import jax
+    from vital_jax.models import compiled_cost
+
     compiled = jax.jit(function).lower(*args).compile()
     flops, bytes_accessed = compiled_cost(compiled)
     jax.block_until_ready(compiled(*args))
@@ -82,6 +83,13 @@ def _time_part(name: str, function, args: tuple, repeats: int, peak: float) -> d
 
 def profile_parts(method: str, data_dir: Path, peak: float, repeats: int = 10) -> list[dict]:
     """The cpu preset's train step of `method`, part by part (see the module docstring)."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+    from vital_jax.agents import bc
+    from vital_jax.data import load_dataset, sample_batch
+    from vital_jax.models import BCPolicy
+
     config = bc.bc_preset("cpu", method, action_dim=4)
     c = config.model
     data = load_dataset(data_dir, chunk=c.chunk, image_size=c.image_size)
@@ -135,10 +143,10 @@ def profile_parts(method: str, data_dir: Path, peak: float, repeats: int = 10) -
     return records + [{"preset": "cpu", "method": method, "batch": config.batch_size, **whole}]
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=("cpu", "paper"))
-    parser.add_argument("--methods", nargs="+", default=list(bc.METHODS), choices=bc.METHODS)
+    parser.add_argument("--methods", nargs="+", default=list(BC_METHODS), choices=BC_METHODS)
     parser.add_argument("--steps", type=int, nargs=2, default=[20, 2], metavar=("CPU", "PAPER"),
                         help="timed steps per preset")
     parser.add_argument("--json", type=Path, default=None)
@@ -147,7 +155,16 @@ def main() -> None:
                         help="also time bc.train_step_seeds: one seed, and this many in groups of one and "
                              "all in one group")
     add_device_arguments(parser)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import jax
+    from bench_data import synthetic_dataset
+    from vital_jax.agents import bc
+    from vital_jax.data import write_json
+
     use_host_devices(args)
     log = setup_logging()
     peak = matmul_gflops()

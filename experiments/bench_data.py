@@ -17,16 +17,14 @@ from pathlib import Path
 
 from common import setup_logging
 
-import jax
 import numpy as np
-
-from vital_jax.augment import AugmentConfig, augment
-from vital_jax.data import DatasetWriter, load_dataset, sample_batch, write_json
-from vital_jax.spaces import TACTILE_DIM, TACTILE_UNITS
 
 
 def synthetic_dataset(directory: Path, size: int, episodes: int = 32, steps: int = 60) -> Path:
     """Writes smooth random frames with a random relevant square, like a wrist view, at `size` px."""
+    from vital_jax.data import DatasetWriter
+    from vital_jax.spaces import TACTILE_DIM, TACTILE_UNITS
+
     rng = np.random.default_rng(0)
     writer = DatasetWriter(directory, {
         "task": "usb", "setting": "in_domain", "source": {"kind": "synthetic benchmark"}, "control_hz": 6.0,
@@ -51,6 +49,8 @@ def synthetic_dataset(directory: Path, size: int, episodes: int = 32, steps: int
 
 def rate(fn, batch: int, repeats: int) -> float:
     """Samples per second of `fn(key)` after one warm-up call."""
+    import jax
+
     jax.block_until_ready(fn(jax.random.PRNGKey(0)))
     start = time.perf_counter()
     for i in range(repeats):
@@ -59,6 +59,10 @@ def rate(fn, batch: int, repeats: int) -> float:
 
 
 def bench(path: Path, size: int, batch: int, repeats: int) -> list[dict]:
+    import jax
+    from vital_jax.augment import AugmentConfig, augment
+    from vital_jax.data import load_dataset, sample_batch
+
     start = time.perf_counter()
     data = load_dataset(path, chunk=10, history=1, image_size=size)
     load_s = time.perf_counter() - start
@@ -84,14 +88,21 @@ def bench(path: Path, size: int, batch: int, repeats: int) -> list[dict]:
             for name, fn in (("loader", loader), ("augment", augment_only), ("loader+augment", both))]
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, default=None, help="a dataset directory (default: synthetic)")
     parser.add_argument("--resolutions", type=int, nargs="+", default=[64, 128])
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import jax
+    from vital_jax.data import write_json
+
     log = setup_logging()
     records = []
     with tempfile.TemporaryDirectory() as tmp:

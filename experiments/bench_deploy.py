@@ -25,20 +25,15 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common import setup_logging
 
-import jax
 import numpy as np
 
-from vital_jax.agents import bc
-from vital_jax.data import Normaliser
-from vital_jax.deploy import Policy
-from vital_jax.deploy.aot import observation_example
-from vital_jax.deploy.export import export_policy
-from vital_jax.deploy.policy import RUNTIMES
-from vital_jax.models import compiled_cost
-from vital_jax.policy.visuotactile import bc_actor
+if TYPE_CHECKING:
+    from vital_jax.deploy import Policy
+
 
 ACTION_DIM = 4
 CAMERA_FRAME = (480, 640)
@@ -55,6 +50,11 @@ def _stats(dim: int) -> dict:
 
 def initialised_export(preset: str, directory: Path) -> Path:
     """A policy directory of `preset`'s ViTaL-BC network with freshly initialised parameters."""
+    import jax
+    from vital_jax.agents import bc
+    from vital_jax.data import Normaliser
+    from vital_jax.deploy.export import export_policy
+
     config = bc.bc_preset(preset, "vital_bc", ACTION_DIM)
     stats = {"actions": _stats(ACTION_DIM), "tactile": _stats(config.model.tactile_dim)}
     state = bc.init(jax.random.PRNGKey(0), config, Normaliser.from_stats(stats))
@@ -68,6 +68,8 @@ def initialised_export(preset: str, directory: Path) -> Path:
 
 def matmul_peak_gflop_s(size: int = 2048, repeats: int = 5) -> float:
     """The best of `repeats` float32 size^3 matmuls through XLA, GFLOP/s: the peak to quote fractions of."""
+    import jax
+
     a = jax.random.normal(jax.random.PRNGKey(0), (size, size), jax.numpy.float32)
     matmul = jax.jit(lambda x: x @ x)
     matmul(a).block_until_ready()
@@ -83,6 +85,13 @@ def _seconds(function) -> float:
 
 def act_gflop(policy: Policy) -> float:
     """XLA's FLOP count of the compiled step `act` runs (bc_actor: forward pass + temporal ensemble), GFLOP."""
+    import jax
+    from vital_jax.agents import bc
+    from vital_jax.data import Normaliser
+    from vital_jax.deploy.aot import observation_example
+    from vital_jax.models import compiled_cost
+    from vital_jax.policy.visuotactile import bc_actor
+
     act, init_policy = bc_actor(policy.config, policy.spec["ensemble"]["enabled"], policy.spec["ensemble"]["m"])
     config = policy.config
     normaliser = Normaliser.from_stats(policy.spec["normalisation"])
@@ -121,6 +130,8 @@ def time_calls(policies: list[Policy], shape: tuple[int, int], calls: int, rng: 
 
 def runtime_settings(policy: Policy) -> dict:
     """What ran the network: versions, and onnxruntime's session options (vital_jax.deploy.onnx_act)."""
+    import jax
+
     if policy.runtime == "onnx":
         import onnxruntime
         return {"onnxruntime": onnxruntime.__version__, "intra_op_threads": policy.threads,
@@ -131,6 +142,9 @@ def runtime_settings(policy: Policy) -> dict:
 def bench_preset(preset: str, calls: int, peak: float) -> list[dict]:
     """The records of one preset: every runtime (onnx on each of ONNX_THREADS) loaded from one export, its first
     call timed, then all timed together (`time_calls`) at the training size and on a camera frame."""
+    from vital_jax.deploy import Policy
+    from vital_jax.deploy.policy import RUNTIMES
+
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
         directory = initialised_export(preset, Path(tmp))
@@ -172,12 +186,16 @@ def first_call_seconds(policy: Policy, rng: np.random.Generator) -> float:
     return time.perf_counter() - start
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", type=Path, required=True, help="where to write the records")
     parser.add_argument("--calls", type=int, default=300)
     parser.add_argument("--presets", nargs="*", default=["cpu", "paper"], choices=("cpu", "paper"))
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     log = setup_logging()
     peak = matmul_peak_gflop_s()
     records = [record for preset in args.presets for record in bench_preset(preset, args.calls, peak)]

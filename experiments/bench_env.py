@@ -34,18 +34,12 @@ import platform
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import mujoco.mjx.third_party.mujoco_warp as mjwarp
-import mujoco.rollout
-import numpy as np
-
 from common import MATMUL_SIZE, add_device_arguments, matmul_gflops, timed, use_host_devices
 
-from vital_jax import parallel
-from vital_jax.envs import TASKS, Batched, env_preset, registry
-from vital_jax.envs.native import RENDER_INPUTS
+import numpy as np
+
+from vital_jax.envs.names import TASKS
+
 
 DOWN = 0.002  # m per control step (12 mm/s at 6 Hz): over 50 steps the plug reaches the hub and touches it
 NATIVE_BATCH, NATIVE_THREADS = 64, 2
@@ -71,6 +65,11 @@ def fixed_action(env) -> np.ndarray:
 
 def bench_mjx(env, num_steps: int, render: bool):
     """Times one env over its env.num_worlds worlds; returns (the last state, a partial record)."""
+    import jax
+    import jax.numpy as jnp
+    from vital_jax import parallel
+    from vital_jax.envs import Batched
+
     if render:
         batched = Batched(env)
         reset, step = jax.jit(batched.reset), jax.jit(batched.step)
@@ -88,6 +87,8 @@ def bench_mjx(env, num_steps: int, render: bool):
 
 def bench_mujoco_c(env, state, num_steps: int) -> list[dict]:
     """Plain MuJoCo C on env.mj_model from world 0 of `state`, with the control sequence of `fixed_action`."""
+    import mujoco.rollout
+
     m, substeps = env.mj_model, env.substeps
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:], d.ctrl[:] = (np.asarray(x[0]) for x in (state.data.qpos, state.data.qvel, state.data.ctrl))
@@ -120,6 +121,9 @@ def render_profile(env, state, repeats: int = 5) -> dict:
     the segmentation: one ray a pixel, no shading), the whole render (ray cast and shading), and the whole render
     without the specular term, over all env.num_worlds worlds on one core; plus what the renderer sees: the geoms
     in its BVH, lights, shadows, textures, and each geom's share of the wrist pixels."""
+    import mujoco.mjx.third_party.mujoco_warp as mjwarp
+    from vital_jax.envs.native import RENDER_INPUTS
+
     m, n = env.mj_model, env.num_worlds
     model, data = mjwarp.put_model(m), mjwarp.put_data(m, env._rest, nworld=n)
     for field in RENDER_INPUTS:
@@ -169,10 +173,10 @@ def print_row(r: dict) -> None:
           f"{compile_s:>10}", flush=True)
 
 
-def main():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="usb", choices=TASKS)
-    parser.add_argument("--json", required=True, help="output file: a JSON list of records")
+    parser.add_argument("--json", type=Path, required=True, help="output file: a JSON list of records")
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64])
     parser.add_argument("--resolutions", type=int, nargs="+", default=[64, 128], help="wrist image side, pixels")
     parser.add_argument("--impls", nargs="+", default=["native", "warp", "jax"],
@@ -182,7 +186,15 @@ def main():
     parser.add_argument("--render-profile", action="store_true",
                         help="after each native rendered row, record where a batched render's time goes")
     add_device_arguments(parser)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import jax
+    import mujoco.rollout
+    from vital_jax.envs import env_preset, registry
+
     use_host_devices(args)
 
     device = jax.devices()[0]

@@ -14,22 +14,24 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common import add_device_arguments, setup_logging, use_host_devices
 
-import jax
-import jax.numpy as jnp
+from vital_jax.agents.config import RL_METHODS, RLConfig
 
-from vital_jax import parallel
-from vital_jax.agents import residual
-from vital_jax.data import write_json
-from vital_jax.data.replay import Replay, n_step_sample
-from vital_jax.models import bc_model_preset
+if TYPE_CHECKING:
+    from vital_jax.data.replay import Replay
+
 
 ACTIONS, CAPACITY, WORLDS = 4, 1000, 8
 
 
-def filled_replay(config: residual.RLConfig, feature_dim: int) -> Replay:
+def filled_replay(config: RLConfig, feature_dim: int) -> Replay:
+    import jax
+    import jax.numpy as jnp
+    from vital_jax.data.replay import Replay
+
     keys = jax.random.split(jax.random.PRNGKey(0), 6)
     shape = (CAPACITY, WORLDS)
     copies = (config.feature_copies, feature_dim)
@@ -43,6 +45,13 @@ def filled_replay(config: residual.RLConfig, feature_dim: int) -> Replay:
 
 
 def bench(preset: str, method: str, repeats: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+    from vital_jax import parallel
+    from vital_jax.agents import residual
+    from vital_jax.data.replay import n_step_sample
+    from vital_jax.models import bc_model_preset
+
     config = residual.rl_preset(preset, method)
     feature_dim = 2 * bc_model_preset(preset).hidden
     replay = filled_replay(config, feature_dim)
@@ -73,14 +82,21 @@ def bench(preset: str, method: str, repeats: int) -> dict:
             "updates_per_s": rate, "compile_s": compile_s, "devices": jax.device_count()}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=("cpu", "paper"))
-    parser.add_argument("--methods", nargs="+", default=list(residual.METHODS), choices=residual.METHODS)
+    parser.add_argument("--methods", nargs="+", default=list(RL_METHODS), choices=RL_METHODS)
     parser.add_argument("--repeats", type=int, default=10, help="timed update calls (each utd critic updates)")
     parser.add_argument("--json", type=Path, default=None)
     add_device_arguments(parser)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import jax
+    from vital_jax.data import write_json
+
     use_host_devices(args)
     log = setup_logging()
     records = [bench(p, m, args.repeats) for p in args.presets for m in args.methods]

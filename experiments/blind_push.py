@@ -28,16 +28,13 @@ import subprocess
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
 from common import setup_logging
+
+import numpy as np
 
 from vital_jax import spaces
 from vital_jax.config import to_dict
 from vital_jax.data import write_json
-from vital_jax.envs import Batched, env_preset, registry
 
 log = logging.getLogger("blind_push")
 CONTROL_HZ, IMAGE_SIZE = 30.0, 32
@@ -53,6 +50,8 @@ ALIGN_TOL, HEIGHT_TOL, YAW_TOL = 0.05e-3, 0.2e-3, 1e-3  # m laterally, m in heig
 
 def push_config():
     """The EnvConfig of the benchmark: the cpu preset at 30 Hz with small images (they are not read)."""
+    from vital_jax.envs import env_preset
+
     return dataclasses.replace(env_preset("cpu"), control_hz=CONTROL_HZ, image_size=IMAGE_SIZE)
 
 
@@ -66,6 +65,9 @@ def grid(offsets_mm, directions_deg) -> tuple[list[tuple[float, float]], np.ndar
 def make_scans(env, offsets_xy: np.ndarray):
     """Returns jit-compiled (align(state) -> state after ALIGN_SECONDS, push(state, num_steps) -> (state,
     per-step outcomes with a leading time axis)) over the Batched `env`, one cell's offset (m) per world."""
+    import jax
+    import jax.numpy as jnp
+
     limit = jnp.asarray(spaces.step_limits(env.config.max_speed, env.config.max_yaw_speed, env.config.control_hz),
                         jnp.float32)
     depth, offsets = env.task.depth, jnp.asarray(offsets_xy, jnp.float32)
@@ -100,6 +102,8 @@ def align(env, align_scan, state, offsets_xy: np.ndarray):
     """Runs align rounds until every world is aligned or MAX_ROUNDS pass; returns (state, the achieved
     xy offsets (in the hole's frame) of the tool point from the axis (n, 2), their misses from the cells' (n,), the
     entrance heights (n,)), in m."""
+    import jax
+
     for rounds in range(1, MAX_ROUNDS + 1):
         state = align_scan(state)
         p = jax.device_get(state.obs["privileged"])
@@ -124,6 +128,10 @@ def measure(task: str, offsets_mm, directions_deg=DIRECTIONS, config=None, push_
     seconds): the cell, applied_offset_mm, alignment_miss_mm, seated, seated_after_s (None: never),
     seated_at_end, final_error_mm (the worst tip's distance to its bottom), deepest_mm (the tool point's
     lowest height relative to the entrance, negative inside), diverged."""
+    import jax
+    import jax.numpy as jnp
+    from vital_jax.envs import Batched, registry
+
     config = config or push_config()
     cells, offsets_xy = grid(offsets_mm, directions_deg)
     env = Batched(registry.load(task, config, len(cells)))
@@ -180,7 +188,7 @@ def commit() -> str | None:
     return head + ("-dirty" if dirty else "")
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=["usb", "plug", "key"], choices=("usb", "plug", "key"))
     parser.add_argument("--offsets", type=float, nargs="+", default=[0.0, 0.5, 1.0, 1.5, 2.0, 3.0], help="mm")
@@ -188,7 +196,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the reset key shared by every world")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--markdown", type=Path, default=None)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     setup_logging()
     config, version = push_config(), commit()
     records, sections = [], []

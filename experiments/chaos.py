@@ -25,13 +25,13 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
 from common import setup_logging
 
+import numpy as np
+
 from vital_jax import config as config_io
-from vital_jax.agents import bc, residual
-from vital_jax.train import train_rl
+from vital_jax.agents.config import BC_METHODS, RL_METHODS, rl_preset
+from vital_jax.envs.names import TASKS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -145,6 +145,10 @@ def chaos(command: list[str], out: Path, key: str, kills: int, phase: float, rng
 
 
 def check_bc(out: Path) -> dict:
+    import jax
+
+    from vital_jax.agents import bc
+
     read = [(out / name / "metrics.jsonl").read_text().splitlines() for name in ("whole", "killed")]
     whole, killed = ([json.loads(line) for line in lines] for lines in read)
     losses_equal = [(r["step"], r["loss"]) for r in whole] == [(r["step"], r["loss"]) for r in killed]
@@ -155,7 +159,9 @@ def check_bc(out: Path) -> dict:
 
 def check_rl(args, out: Path, kills: list[dict]) -> dict:
     """The killed run's metrics and seams; its replay read back by resuming the finished run (no iteration left)."""
-    config = config_io.override(residual.rl_preset(args.preset, args.method or "vital"), args.set)
+    from vital_jax.train import train_rl
+
+    config = config_io.override(rl_preset(args.preset, args.method or "vital"), args.set)
     iterations = -(-config.env_steps // config.num_worlds)
     logged = logged_steps(out / "killed", "iteration")
     expected = list(range(config.log_every, iterations + 1, config.log_every))
@@ -173,11 +179,11 @@ def check_rl(args, out: Path, kills: list[dict]) -> dict:
             "ok": contiguous and all(cut) and int(replay.size) == iterations}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trainer", required=True, choices=("bc", "rl"))
-    parser.add_argument("--task", default="pick")
-    parser.add_argument("--method", default=None, help="default: visk (bc), vital (rl)")
+    parser.add_argument("--task", default="pick", choices=TASKS)
+    parser.add_argument("--method", default=None, choices=BC_METHODS + RL_METHODS, help="default: visk (bc), vital (rl)")
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--data", type=Path, help="the dataset (bc)")
     parser.add_argument("--bc", type=Path, help="the BC run (rl)")
@@ -186,6 +192,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="the trainer's overrides")
     parser.add_argument("--json", type=Path, default=None)
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
     if (args.trainer == "bc") != (args.data is not None) or (args.trainer == "rl") != (args.bc is not None):
         parser.error("--trainer bc needs --data (and no --bc); --trainer rl needs --bc (and no --data)")

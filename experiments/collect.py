@@ -15,16 +15,12 @@ from pathlib import Path
 
 from common import EXPERT_HZ, expert_env, setup_logging
 
-import jax
 import numpy as np
 
-from vital_jax.data import DatasetWriter, write_json
-from vital_jax.data.sim import episode_from_rollout, sim_metadata
-from vital_jax.envs import SETTINGS, TASKS, experts
-from vital_jax.envs.rollout import jit_rollout, split_episodes
+from vital_jax.envs.names import SETTING_NAMES, TASKS
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=TASKS)
     parser.add_argument("--episodes", type=int, default=32, help="32, as in the paper")
@@ -32,13 +28,24 @@ def main() -> None:
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--worlds", type=int, default=16, help="worlds simulated at once")
-    parser.add_argument("--setting", default="in_domain", choices=tuple(SETTINGS))
+    parser.add_argument("--setting", default="in_domain", choices=SETTING_NAMES)
     parser.add_argument("--background", default=None, help="an image file replacing the green mat and backdrop")
     parser.add_argument("--image-size", type=int, default=None,
                         help="wrist image side in pixels (default: the preset's); small for success-rate tables")
     parser.add_argument("--keep-failures", action="store_true",
                         help="also write the expert's failed episodes (by default only successes are demonstrations)")
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
+    import jax
+    from vital_jax.data import DatasetWriter, write_json
+    from vital_jax.data.sim import episode_from_rollout, sim_metadata
+    from vital_jax.envs import experts
+    from vital_jax.envs.rollout import jit_rollout, split_episodes
+
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     log = setup_logging()

@@ -1,4 +1,9 @@
-"""Shared bits of the entry scripts: logging, quiet Warp, building the expert env."""
+"""Shared bits of the entry scripts: logging, multi-process and device flags, building the expert env.
+
+Every script answers `--help` without importing JAX (over a second here): its `build_parser()` needs only
+light modules (argparse, the configs, `vital_jax.envs.names`), and whatever loads JAX, MuJoCo or OpenCV is
+imported inside the functions that run after parsing. tests/test_cli.py walks every parser and checks it.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from vital_jax import parallel  # noqa: E402
-from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry  # noqa: E402
 
 EXPERT_HZ = 30.0
 MATMUL_SIZE, MATMUL_REPEATS = 2048, 3
@@ -30,6 +29,7 @@ def add_distributed_arguments(parser) -> None:
 
 def start_processes(args) -> None:
     """Joins the multi-process run the arguments of `add_distributed_arguments` name, if any."""
+    from vital_jax import parallel
     parallel.initialize(args.coordinator, args.num_processes, args.process_id)
 
 
@@ -45,12 +45,15 @@ def use_host_devices(args) -> None:
     if args.host_devices is not None:
         if args.host_devices < 1:
             raise SystemExit(f"--host-devices {args.host_devices}: at least 1")
+        import jax
         jax.config.update("jax_platforms", "cpu")
         jax.config.update("jax_num_cpu_devices", args.host_devices)
 
 
 def setup_logging() -> logging.Logger:
     """INFO logs from the first process, warnings only from the others (`start_processes` first)."""
+    from vital_jax import parallel
+
     # force: importing Orbax installs a root handler that would swallow this configuration.
     level = logging.INFO if parallel.is_main() else logging.WARNING
     logging.basicConfig(level=level, format="%(asctime)s %(name)s: %(message)s", force=True)
@@ -61,6 +64,7 @@ def setup_logging() -> logging.Logger:
 def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None = None, setting: str = "in_domain",
                background: str | None = None):
     """Returns (Batched env at the expert rate, the one-world expert policy, the number of steps per episode)."""
+    from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry
     config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ)
     if image_size is not None:
         config = dataclasses.replace(config, image_size=image_size)
@@ -68,8 +72,19 @@ def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None =
     return Batched(env), experts.make_expert(env), episode_steps(env)
 
 
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files, no display), imported when a figure is drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def timed(fn, *args):
     """Returns (fn(*args) with its arrays ready, wall seconds)."""
+    import jax
     start = time.perf_counter()
     out = jax.block_until_ready(fn(*args))
     return out, time.perf_counter() - start
@@ -78,6 +93,8 @@ def timed(fn, *args):
 def matmul_gflops() -> float:
     """Best fp32 (precision "highest") GFLOP/s of a jit-compiled MATMUL_SIZE^3 matmul: the peak that
     benchmarks quote their throughput against."""
+    import jax
+    import jax.numpy as jnp
     ka, kb = jax.random.split(jax.random.key(0))
     a, b = (jax.random.normal(k, (MATMUL_SIZE, MATMUL_SIZE), jnp.float32) for k in (ka, kb))
     matmul = jax.jit(lambda x, y: jnp.matmul(x, y, precision="highest"))

@@ -21,20 +21,15 @@ from pathlib import Path
 
 from common import setup_logging
 
-from vital_jax import parallel
-from vital_jax.data import write_json
-from vital_jax.envs import SETTINGS
-from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
-from vital_jax.policy.load import load_policy
-from vital_jax.policy.video import write_episode_video
-from vital_jax.reach.execute import evaluate_reach
+from vital_jax.envs.names import SETTING_NAMES
+from vital_jax.reach.config import LOCALISERS
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True,
                         help="a run directory (train_bc.py or train_rl.py --out)")
-    parser.add_argument("--setting", default="in_domain", choices=tuple(SETTINGS))
+    parser.add_argument("--setting", default="in_domain", choices=SETTING_NAMES)
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--worlds", type=int, default=25, help="worlds simulated at once")
     parser.add_argument("--seed", type=int, default=1000,
@@ -46,7 +41,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--video", type=Path, default=None, help="write videos (mp4) of a few episodes here")
     parser.add_argument("--video-episodes", type=int, default=3)
-    parser.add_argument("--reach", default=None, choices=("oracle", "learned", "molmo"),
+    parser.add_argument("--reach", default=None, choices=LOCALISERS,
                         help="reach-then-execute with this localiser")
     parser.add_argument("--localiser", type=Path, default=None, help="a train_localiser.py run (--reach learned)")
     parser.add_argument("--molmo-path", type=Path, default=None, help="a local Molmo model (--reach molmo)")
@@ -55,7 +50,19 @@ def main() -> None:
                         help="let a local Molmo checkpoint (--molmo-path) run its own Python code, as it needs")
     parser.add_argument("--sigma-px", type=float, default=0.0, help="oracle pixel noise")
     parser.add_argument("--outlier-prob", type=float, default=0.0, help="oracle outlier probability")
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
+    from vital_jax import parallel
+    from vital_jax.data import write_json
+    from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
+    from vital_jax.policy.load import load_policy
+    from vital_jax.policy.video import write_episode_video
+    from vital_jax.reach.execute import evaluate_reach
+
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     log = setup_logging()

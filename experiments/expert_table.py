@@ -1,27 +1,33 @@
 """Prints the expert success table (markdown) from collect.py summaries.
 
-  python experiments/expert_table.py runs/eval      # reads DIR/<task>_<setting>/summary.json
+  python experiments/expert_table.py --root runs/eval    # reads DIR/<task>_<setting>/summary.json
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 from common import setup_logging
 
-from vital_jax.envs import SETTINGS, TASKS
+from vital_jax.envs.names import SETTING_NAMES, TASKS
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--root", type=Path, required=True, help="the directory of collect.py runs, DIR/<task>_<setting>/")
+    return parser
 
 
 def main() -> None:
-    root = Path(sys.argv[1])
+    root = build_parser().parse_args().root
     setup_logging()
-    print("| task | " + " | ".join(SETTINGS) + " |")
-    print("|---|" + "---|" * len(SETTINGS))
+    print("| task | " + " | ".join(SETTING_NAMES) + " |")
+    print("|---|" + "---|" * len(SETTING_NAMES))
     for task in TASKS:
         cells = []
-        for setting in SETTINGS:
+        for setting in SETTING_NAMES:
             path = root / f"{task}_{setting}" / "summary.json"
             if path.is_file():
                 s = json.loads(path.read_text())

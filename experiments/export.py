@@ -15,16 +15,20 @@ from pathlib import Path
 
 from common import setup_logging
 
-from vital_jax.deploy.export import export_run
 
-
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True, help="a BC or RL run directory (train_bc.py / train_rl.py --out)")
     parser.add_argument("--out", type=Path, required=True, help="the policy directory to write")
     parser.add_argument("--onnx", action=argparse.BooleanOptionalAction, default=None,
                         help="write act.onnx (default: when the onnx package is installed)")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    from vital_jax.deploy.export import export_run
+
     log = setup_logging()
     path = export_run(args.run, args.out, onnx=args.onnx)
     log.info("wrote %s", path.parent)

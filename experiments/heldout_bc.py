@@ -16,17 +16,18 @@ from pathlib import Path
 
 from common import setup_logging
 
-import jax
 import numpy as np
 
-from vital_jax.agents import bc
-from vital_jax.data import load_dataset, write_json
+from vital_jax.agents.config import BCConfig
+
 
 BATCH = 128
 
 
-def score(config: bc.BCConfig, predict, path: Path) -> dict:
+def score(config: BCConfig, predict, path: Path) -> dict:
     """{data, steps, names, rms_error, label_std, r2} for one dataset."""
+    from vital_jax.data import load_dataset
+
     c = config.model
     dataset = load_dataset(path, chunk=c.chunk, history=c.history, image_size=c.image_size)
     arrays = dataset.arrays
@@ -42,12 +43,20 @@ def score(config: bc.BCConfig, predict, path: Path) -> dict:
             "r2": (1 - np.square(rms) / np.maximum(np.square(std), 1e-12)).tolist()}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True, help="a train_bc.py run directory")
     parser.add_argument("--data", type=Path, nargs="+", required=True, help="6 Hz dataset directories")
     parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import jax
+    from vital_jax.agents import bc
+    from vital_jax.data import write_json
+
     log = setup_logging()
     config, params, normaliser, _ = bc.load(args.run)
     predict = jax.jit(functools.partial(bc.predict_chunks, config, params, normaliser))

@@ -21,7 +21,7 @@ from vital_jax.data import DatasetError
 from vital_jax.data.vital_pickle import ImportOptions, import_vital_pickle
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     defaults = ImportOptions()
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--pickle", type=Path, required=True, help="the ViTaL / Open-Teach .pkl file")
@@ -48,13 +48,18 @@ def main() -> None:
                         help="gripper_states value when closed")
     parser.add_argument("--sensor", type=int, default=defaults.sensor,
                         help="keep only this 15-column AnySkin block of sensor_states (default: all columns)")
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
     try:
         options = ImportOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(ImportOptions)})
     except ValueError as error:
         parser.error(str(error))
-    # Not experiments/common.py: it imports the simulator (MuJoCo, Warp), seconds of start-up a conversion
-    # does not need.
+    # Not experiments/common.setup_logging: it imports JAX (for the process index), a second of start-up a
+    # conversion does not need.
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     log = logging.getLogger("import_vital")
     try:

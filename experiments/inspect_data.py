@@ -1,6 +1,6 @@
 """Reports what a dataset holds and whether it is valid; exits non-zero naming the problem when it is not.
 
-  python experiments/inspect_data.py runs/usb/demos [--json FILE]
+  python experiments/inspect_data.py --data runs/usb/demos [--json FILE]
 """
 
 from __future__ import annotations
@@ -38,16 +38,20 @@ def inspect(directory: Path) -> dict:
             "lengths": lengths, "fields": fields}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("dataset", type=Path)
+    parser.add_argument("--data", type=Path, required=True, help="a dataset directory")
     parser.add_argument("--json", type=Path, default=None, help="write the report here")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     log = setup_logging()
     try:
-        report = inspect(args.dataset)
+        report = inspect(args.data)
     except DatasetError as error:
-        report = {"path": str(args.dataset), "valid": False, "error": str(error)}
+        report = {"path": str(args.data), "valid": False, "error": str(error)}
     if args.json:
         write_json(args.json, report)
     if not report["valid"]:

@@ -25,10 +25,6 @@ from common import setup_logging
 import numpy as np
 
 from vital_jax import spaces
-from vital_jax.data import iter_episodes, read_metadata, write_json
-from vital_jax.policy import DEFAULT_M
-from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
-from vital_jax.policy.load import load_policy, make_actor
 
 
 def episode_record(tactile, touch, tool_pos, goal_pos, success) -> dict:
@@ -49,7 +45,7 @@ def summary(records: list[dict]) -> dict:
             **{f"median_{k}": median(k) for k in ("lateral_at_touch_mm", "search_mm", "peak_uT", "min_height_mm")}}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True, help="a BC or RL run directory")
     parser.add_argument("--data", type=Path, default=None, help="its 6 Hz demonstrations, for comparison")
@@ -60,7 +56,17 @@ def main() -> None:
                         help="BC runs: measure under each rule, 'off' or an ensembling rate m")
     parser.add_argument("--noiseless-skin", action="store_true",
                         help="evaluate with the skin's noise and drift off (what its noise costs the policy)")
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
+    from vital_jax.data import iter_episodes, read_metadata, write_json
+    from vital_jax.policy import DEFAULT_M
+    from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
+    from vital_jax.policy.load import load_policy, make_actor
+
     log = setup_logging()
     policy = load_policy(args.run)
     rules = {"config": (policy.act, policy.init, policy.params)}

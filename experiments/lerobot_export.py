@@ -18,7 +18,7 @@ from vital_jax.data import DatasetError
 from vital_jax.data.lerobot import VideoOptions, export_lerobot
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     defaults = VideoOptions()
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("dataset", type=Path, help="a dataset directory (metadata.json, episode_*.npz)")
@@ -28,12 +28,18 @@ def main() -> None:
                         help="yuv444p keeps every pixel's colour; yuv420p is what browsers play")
     parser.add_argument("--crf", type=int, default=defaults.crf, help="0 is x264's lossless mode")
     parser.add_argument("--gop", type=int, default=defaults.gop, help="frames between keyframes")
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
     try:
         video = VideoOptions(codec=args.codec, pix_fmt=args.pix_fmt, crf=args.crf, gop=args.gop)
     except ValueError as error:
         parser.error(str(error))
-    # Not experiments/common.py: it imports the simulator, seconds of start-up a conversion does not need.
+    # Not experiments/common.setup_logging: it imports JAX (for the process index), a second of start-up a
+    # conversion does not need.
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     log = logging.getLogger("lerobot_export")
     try:

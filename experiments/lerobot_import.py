@@ -24,7 +24,7 @@ from vital_jax.data import DatasetError
 from vital_jax.data.lerobot import ACTION_CONVENTIONS, ImportOptions, import_lerobot
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     defaults = ImportOptions()
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("root", type=Path, help="the LeRobot dataset directory (meta/info.json, data/, videos/)")
@@ -42,6 +42,11 @@ def main() -> None:
     parser.add_argument("--tactile-units", default=None, help="what the tactile values are, for metadata")
     parser.add_argument("--success-key", default=None, help="a per-frame bool feature (default: all succeed)")
     parser.add_argument("--task", default=None, help="task name (default: the first of meta/tasks.parquet)")
+    return parser
+
+
+def main() -> None:
+    parser = build_parser()
     args = parser.parse_args()
     try:
         options = ImportOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(ImportOptions)})

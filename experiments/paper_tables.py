@@ -30,7 +30,7 @@ from pathlib import Path
 from common import setup_logging
 
 from vital_jax.data import write_json
-from vital_jax.envs import TASKS
+from vital_jax.envs.names import TASKS
 
 HERE = Path(__file__).resolve().parent
 INSERTIONS = ("plug", "usb", "card", "key")  # the paper's column order
@@ -348,7 +348,7 @@ def curves(out: Path, tasks, seeds, path: Path) -> bool:
     return True
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("runs/paper"))
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
@@ -357,7 +357,11 @@ def main() -> None:
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per cell and seed")
     parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
         raise SystemExit(f"--seeds must be distinct and non-negative, got {args.seeds}")
     if args.episodes < 1:

@@ -14,15 +14,12 @@ import json
 import time
 from pathlib import Path
 
-from common import setup_logging
+from common import pyplot, setup_logging
 
-import matplotlib
 import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from vital_jax.data import write_json
 
-from vital_jax.data import write_json  # noqa: E402
 
 METHOD_ORDER = ("baku", "visk", "vital_bc", "vital", "visual_residual", "rlpd")
 NAMES = {"vital_bc": "ViTaL-BC", "vital": "ViTaL (BC + residual RL)", "rlpd": "RLPD", "baku": "BAKU",
@@ -47,6 +44,7 @@ def rolling_success(records: list[dict], episodes: int = 16) -> list[float]:
 
 def learning_curves(run: Path, out: Path) -> Path:
     """BC loss over updates, and online success rate and return over environment steps."""
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
     bc = [r for r in read_jsonl(run / "bc" / "metrics.jsonl") if "loss" in r]
     axes[0].plot([r["step"] for r in bc], [r["loss"] for r in bc])
@@ -70,14 +68,18 @@ def learning_curves(run: Path, out: Path) -> Path:
     return out
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True)
-    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--timed", action="store_true",
                         help="the pipeline ends now: its wall time is now minus RUN/started_at (else the time "
                              "already in RUN/summary.json is kept, e.g. when baselines are added later)")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     log = setup_logging()
     results = [json.loads(p.read_text()) for p in sorted((args.run / "eval").glob("*.json"))]
     if not results:

@@ -1,6 +1,6 @@
 """How often do demonstrations touch the rim, and how hard do they press? (insertion datasets)
 
-  python experiments/rim_contact.py DIR [DIR ...] [--threshold 20] [--json FILE]
+  python experiments/rim_contact.py --data DIR [DIR ...] [--threshold 20] [--json FILE]
 
 An episode has rim contact when the skin reads more than `--threshold` µT (|B| over the 15 baseline-subtracted
 axes) while the tool point is still above the hole's entrance (less than 0.5 mm below it): the tool met the
@@ -14,12 +14,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from common import setup_logging
 
+import numpy as np
+
 from vital_jax.data import iter_episodes, read_metadata, write_json
-from vital_jax.envs import make_task
+
 
 BELOW_ENTRANCE = 0.0005  # m: a tool point this far below the entrance is in the hole
 
@@ -27,6 +27,8 @@ BELOW_ENTRANCE = 0.0005  # m: a tool point this far below the entrance is in the
 def rim_contact(path: Path, threshold: float) -> dict:
     """{task, episodes, rim_contact, share, peak_median_uT, peak_p90_uT} of the dataset at `path`
     (rim_contact and share None for a task without a hole)."""
+    from vital_jax.envs import make_task
+
     metadata = read_metadata(path)
     depth = getattr(make_task(metadata["task"]), "depth", None)
     touched, peaks = [], []
@@ -42,12 +44,16 @@ def rim_contact(path: Path, threshold: float) -> dict:
             "peak_median_uT": float(np.median(peaks)), "peak_p90_uT": float(np.percentile(peaks, 90))}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("data", type=Path, nargs="+", help="dataset directories (collect.py --out)")
+    parser.add_argument("--data", type=Path, nargs="+", required=True, help="dataset directories (collect.py --out)")
     parser.add_argument("--threshold", type=float, default=20.0, help="µT of |B| that counts as a touch")
     parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     log = setup_logging()
     results = [rim_contact(path, args.threshold) for path in args.data]
     for r in results:

@@ -22,15 +22,19 @@ import argparse
 import contextlib
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common import setup_logging
 
 import numpy as np
 
-from vital_jax.deploy import Policy, SafetyConfig, fakes
-from vital_jax.deploy.hardware import MAX_SPEED_MM_S, AnySkin, OpenCVCamera, RealSense, XArm
+from vital_jax.deploy.hardware import MAX_SPEED_MM_S
 from vital_jax.deploy.loop import LoopConfig, replay_log, run_episode
-from vital_jax.deploy.policy import RUNTIMES
+from vital_jax.deploy.names import RUNTIMES
+from vital_jax.deploy.safety import SafetyConfig
+
+if TYPE_CHECKING:
+    from vital_jax.deploy import Policy
 
 
 def arm_speed_mm_s(policy: Policy) -> float:
@@ -41,6 +45,9 @@ def arm_speed_mm_s(policy: Policy) -> float:
 
 def _devices(args, policy: Policy, stack: contextlib.ExitStack):
     """(camera, skin, arm, depth camera or None), each closed when `stack` closes."""
+    from vital_jax.deploy import fakes
+    from vital_jax.deploy.hardware import AnySkin, OpenCVCamera, RealSense, XArm
+
     if args.fake:
         height = max(2 * policy.image_size, 96)
         camera = fakes.FakeCamera(height, height * 4 // 3)
@@ -63,9 +70,7 @@ def _devices(args, policy: Policy, stack: contextlib.ExitStack):
     return camera, skin, arm, depth
 
 
-def main(argv: list[str] | None = None, clock=None) -> dict:
-    """Parses `argv` (sys.argv by default) and runs one episode (or a replay); returns its summary.
-    `clock` replaces the real-time clock (tests run the loop without waiting)."""
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", type=Path, required=True, help="an exported policy directory (export.py)")
     parser.add_argument("--runtime", choices=RUNTIMES, default=None,
@@ -94,7 +99,16 @@ def main(argv: list[str] | None = None, clock=None) -> dict:
                         help="save every wrist frame (PNG) for --replay")
     parser.add_argument("--fake", action="store_true", help="fake devices: a dry run without hardware")
     parser.add_argument("--replay", type=Path, help="an episode.jsonl to feed to the policy again")
+    return parser
+
+
+def main(argv: list[str] | None = None, clock=None) -> dict:
+    """Parses `argv` (sys.argv by default) and runs one episode (or a replay); returns its summary.
+    `clock` replaces the real-time clock (tests run the loop without waiting)."""
+    parser = build_parser()
     args = parser.parse_args(argv)
+    from vital_jax.deploy import Policy
+
     if args.arm_speed is not None and not 0 < args.arm_speed <= MAX_SPEED_MM_S:
         parser.error(f"--arm-speed must be in (0, {MAX_SPEED_MM_S:g}] mm/s, got {args.arm_speed}")
     try:

@@ -15,37 +15,35 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from common import EXPERT_HZ, expert_env, setup_logging
+from common import EXPERT_HZ, expert_env, pyplot, setup_logging
 
-import cv2
-import jax
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from vital_jax.envs.names import TASKS
 
-from vital_jax.data import write_json  # noqa: E402
-from vital_jax.envs import SETTINGS, TASKS, Batched, env_preset, experts, registry  # noqa: E402
-from vital_jax.envs.rollout import jit_rollout, split_episodes  # noqa: E402
-from vital_jax.envs.tactile import CHIP_NAMES  # noqa: E402
-from vital_jax.envs.world import Semantic  # noqa: E402
 
-SEG_COLOURS = {Semantic.BACKGROUND: (0, 0, 0), Semantic.TARGET: (230, 60, 50), Semantic.HELD: (60, 110, 240),
-               Semantic.GRIPPER: (170, 170, 170), Semantic.DISTRACTOR: (240, 210, 40)}
+
+SEG_COLOURS = {"BACKGROUND": (0, 0, 0), "TARGET": (230, 60, 50), "HELD": (60, 110, 240), "GRIPPER": (170, 170, 170),
+               "DISTRACTOR": (240, 210, 40)}  # RGB of each `vital_jax.envs.world.Semantic` class
 
 
 def frame_picture(rgb: np.ndarray, seg: np.ndarray, scale: int) -> np.ndarray:
     """RGB and colour-coded segmentation side by side, upscaled by `scale` (nearest), as BGR for OpenCV."""
+    import cv2
+    from vital_jax.envs.world import Semantic
+
     palette = np.zeros((len(Semantic), 3), np.uint8)
-    for cls, colour in SEG_COLOURS.items():
-        palette[cls] = colour
+    for name, colour in SEG_COLOURS.items():
+        palette[Semantic[name]] = colour
     both = np.concatenate([rgb, palette[seg]], axis=1)
     both = cv2.resize(both, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     return both[..., ::-1]
 
 
 def tactile_plot(tactile: np.ndarray, marks: dict[str, int], path: Path) -> None:
+    plt = pyplot()
+    from vital_jax.envs.tactile import CHIP_NAMES
+
     t = np.arange(tactile.shape[0]) / EXPERT_HZ
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for axis, ax in enumerate(axes):
@@ -65,6 +63,10 @@ def tactile_plot(tactile: np.ndarray, marks: dict[str, int], path: Path) -> None
 
 def settings_sheet(task: str, preset: str, seed: int, worlds: int, path: Path) -> None:
     """One row per setting: the wrist view (RGB | segmentation) and the third-person view of `worlds` resets."""
+    import cv2
+    import jax
+    from vital_jax.envs import Batched, SETTINGS, env_preset, registry
+
     config = dataclasses.replace(env_preset(preset), third_person_size=128)
     rows = []
     for setting in SETTINGS:
@@ -82,7 +84,7 @@ def settings_sheet(task: str, preset: str, seed: int, worlds: int, path: Path) -
     cv2.imwrite(str(path), np.concatenate(rows))
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=TASKS)
     parser.add_argument("--out", type=Path, required=True)
@@ -92,7 +94,17 @@ def main() -> None:
     parser.add_argument("--contact-uT", type=float, default=20.0)
     parser.add_argument("--worlds", type=int, default=4)
     parser.add_argument("--sheet-worlds", type=int, default=3, help="resets per setting on the contact sheet")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import cv2
+    import jax
+    from vital_jax.data import write_json
+    from vital_jax.envs import experts
+    from vital_jax.envs.rollout import jit_rollout, split_episodes
+
     log = setup_logging()
     env, act, num_steps = expert_env(args.task, args.preset, args.worlds, args.image_size)
     episodes = split_episodes(jit_rollout(env, act, experts.init, jax.random.PRNGKey(args.seed), num_steps))

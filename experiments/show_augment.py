@@ -17,12 +17,8 @@ from pathlib import Path
 
 from common import setup_logging
 
-import cv2
-import jax
 import numpy as np
 
-from vital_jax.augment import AugmentConfig, augment
-from vital_jax.data import load_dataset, write_json
 
 AUGMENTED_PER_FRAME = 8
 GAP = 2  # px between cells
@@ -39,6 +35,8 @@ def grid_picture(frames: np.ndarray, relevance: np.ndarray, augmented: np.ndarra
 
     frames uint8 (R, H, W, 3); relevance bool (R, H, W); augmented float (R, K, H, W, 3) in [0, 1].
     Returns a BGR uint8 image for OpenCV, with column labels on top."""
+    import cv2
+
     rows, per_frame, height, width, _ = augmented.shape
     cell_h, cell_w = height * scale, width * scale
     labels = ["frame", "relevance"] + [f"augmented {k + 1}" for k in range(per_frame)]
@@ -57,7 +55,7 @@ def grid_picture(frames: np.ndarray, relevance: np.ndarray, augmented: np.ndarra
     return canvas
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, action="append", required=True, help="a dataset directory")
     parser.add_argument("--out", type=Path, required=True)
@@ -65,7 +63,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-semantic", action="store_true", help="only the shift and colour jitter")
     parser.add_argument("--scale", type=int, default=None, help="upscaling of each cell (default: to ~128 px)")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import cv2
+    import jax
+    from vital_jax.augment import AugmentConfig, augment
+    from vital_jax.data import load_dataset, write_json
+
     log = setup_logging()
 
     config = AugmentConfig(semantic=not args.no_semantic)

@@ -19,20 +19,17 @@ from pathlib import Path
 
 from common import setup_logging
 
-import cv2
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from show import frame_picture
-
-from vital_jax.data import write_json
-from vital_jax.envs import Batched, env_preset, registry
+from vital_jax.envs.names import TASKS
 
 
 def placed(env, state, height: float, offset: float):
     """Data of the one-world batch `state` with the tool point `height` m above the hole's entrance, on its
     axis plus `offset` m along x."""
+    import jax
+    import jax.numpy as jnp
+
     p = state.obs["privileged"]
     entrance = p["goal_pos"][0] + jnp.array([offset, 0.0, env.task.depth + height])
     qpos = state.data.qpos.at[:, env._hand_qadr[:3]].add(entrance - p["tool_pos"][0])
@@ -54,17 +51,27 @@ def hole_pixels(env, data, depth: np.ndarray) -> int:
     return int(np.sum(near & (points[..., 2] < entrance_z - 0.0005)))
 
 
-def main():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tasks", nargs="+", default=["usb", "plug", "key"])
+    parser.add_argument("--tasks", nargs="+", default=["usb", "plug", "key"], choices=TASKS)
     parser.add_argument("--heights", nargs="+", type=float, default=[0.03, 0.015, 0.0])
     parser.add_argument("--offset", type=float, default=0.0)
-    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scale", type=int, default=4)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--json", type=Path)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import cv2
+    import jax
+    from show import frame_picture
+    from vital_jax.data import write_json
+    from vital_jax.envs import Batched, env_preset, registry
+
     log = setup_logging()
     rows, record = [], {"heights_m": args.heights, "offset_m": args.offset, "preset": args.preset, "tasks": {}}
     for task in args.tasks:

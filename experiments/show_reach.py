@@ -15,22 +15,18 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from common import EXPERT_HZ, setup_logging
+from common import EXPERT_HZ, pyplot, setup_logging
 
-import matplotlib
 import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from vital_jax.data import write_json  # noqa: E402
-from vital_jax.envs import TASKS, env_preset, experts, registry  # noqa: E402
-from vital_jax.reach import project  # noqa: E402
-from vital_jax.reach.execute import LOCALISERS, evaluate_reach  # noqa: E402
+from vital_jax.envs.names import SETTING_NAMES, TASKS
+from vital_jax.reach.config import LOCALISERS
 
 
 def _pixels(points: np.ndarray, calibration: dict) -> np.ndarray:
     """Third-person pixels (N, 2) of world points (N, 3)."""
+    from vital_jax.reach import project
+
     return np.stack([project(p, calibration["intrinsics"], calibration["extrinsics"]) for p in points])
 
 
@@ -43,6 +39,8 @@ def _region_outline(centre: np.ndarray, half: np.ndarray, calibration: dict) -> 
 
 def reach_figure(group: dict, path: Path, title: str = "") -> None:
     """One row per world of a `reach_then_execute` result: the localiser's view and the view at handover."""
+    plt = pyplot()
+
     calibration = group["calibration"]
     worlds = len(group["success"])
     size = group["third_rgb"].shape[1]
@@ -86,7 +84,7 @@ def reach_figure(group: dict, path: Path, title: str = "") -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", required=True, choices=TASKS)
     parser.add_argument("--out", type=Path, required=True)
@@ -98,12 +96,20 @@ def main() -> None:
                         help="let a local Molmo checkpoint (--molmo-path) run its own Python code, as it needs")
     parser.add_argument("--sigma-px", type=float, default=0.0, help="oracle pixel noise")
     parser.add_argument("--outlier-prob", type=float, default=0.0, help="oracle outlier probability")
-    parser.add_argument("--setting", default="far")
+    parser.add_argument("--setting", default="far", choices=SETTING_NAMES)
     parser.add_argument("--third-person-size", type=int, default=96, help="px (the learned localiser's own size wins)")
     parser.add_argument("--worlds", type=int, default=4)
     parser.add_argument("--groups", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    from vital_jax.data import write_json
+    from vital_jax.envs import env_preset, experts, registry
+    from vital_jax.reach.execute import evaluate_reach
+
     log = setup_logging()
     config = dataclasses.replace(env_preset("cpu"), control_hz=EXPERT_HZ, third_person_size=args.third_person_size)
     options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},

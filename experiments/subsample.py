@@ -10,15 +10,19 @@ from pathlib import Path
 
 from common import setup_logging
 
-from vital_jax.data import subsample_dataset
 
-
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, required=True, help="the source dataset directory")
     parser.add_argument("--hz", type=float, default=6.0, help="the new control rate (the paper's 6 Hz)")
     parser.add_argument("--out", type=Path, required=True)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    from vital_jax.data import subsample_dataset
+
     log = setup_logging()
     metadata = subsample_dataset(args.data, args.out, args.hz)
     steps = sum(e["length"] for e in metadata["episodes"])

@@ -20,22 +20,18 @@ import argparse
 import dataclasses
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common import setup_logging
 
-import cv2
-import jax
 import numpy as np
 
+if TYPE_CHECKING:
+    from vital_jax.envs import Batched
+
 from vital_jax import config as config_io
-from vital_jax import parallel
-from vital_jax.data import write_json
-from vital_jax.envs import TASKS, Batched, env_preset, registry
-from vital_jax.envs.core import VisuotactileEnv
-from vital_jax.envs.tasks import make_task
-from vital_jax.models import param_count
-from vital_jax.reach import execute, learned
-from vital_jax.runs import MetricsLog
+from vital_jax.envs.names import TASKS
+from vital_jax.reach.config import LocaliserConfig, TrainConfig
 
 RENDER_WORLDS = 256  # worlds per batched reset while rendering the scenes
 FAR_SCENES = 256  # resets of the `far` setting itself for the second report
@@ -44,9 +40,16 @@ SHEET_IMAGES = 16
 SHEET_SCALE = 3
 
 
-def render(task: str, config: learned.TrainConfig, log) -> tuple[dict, dict, Batched]:
+def render(task: str, config: TrainConfig, log) -> tuple[dict, dict, Batched]:
     """(training scenes, far-setting scenes, the far env): `execute.render_scenes` dicts at the localiser's
     image size."""
+    import jax
+    from vital_jax import parallel
+    from vital_jax.envs import Batched, env_preset, registry
+    from vital_jax.envs.core import VisuotactileEnv
+    from vital_jax.envs.tasks import make_task
+    from vital_jax.reach import execute
+
     # The wrist camera renders too (every env has one); at 16 px it costs next to nothing.
     env_config = dataclasses.replace(env_preset("cpu"), image_size=16,
                                      third_person_size=config.localiser.image_size)
@@ -68,8 +71,11 @@ def render(task: str, config: learned.TrainConfig, log) -> tuple[dict, dict, Bat
     return {name: value[: 2 * per_start] for name, value in scenes.items()}, far, far_env
 
 
-def errors(env: Batched, config: learned.LocaliserConfig, params, scenes: dict) -> tuple[dict, np.ndarray]:
+def errors(env: Batched, config: LocaliserConfig, params, scenes: dict) -> tuple[dict, np.ndarray]:
     """(statistics of the network's pixel and deprojected errors on `scenes`, its pixels (N, 2))."""
+
+    from vital_jax.reach import execute, learned
+
     pixels, confidence = learned.predict_batched(config, params, scenes["third_rgb"])
     pixel_error = np.linalg.norm(pixels - scenes["pixel"], axis=1)
     points, _ = execute.deproject_pixels(env, pixels, scenes["third_depth"])
@@ -90,6 +96,8 @@ def errors(env: Batched, config: learned.LocaliserConfig, params, scenes: dict) 
 
 def contact_sheet(scenes: dict, pixels: np.ndarray, path: Path) -> None:
     """Held-out views, upscaled, with the true pixel (green circle) and the prediction (red cross)."""
+    import cv2
+
     tiles = []
     for rgb, truth, guess in zip(scenes["third_rgb"][:SHEET_IMAGES], scenes["pixel"], pixels):
         tile = cv2.resize(rgb[..., ::-1], None, fx=SHEET_SCALE, fy=SHEET_SCALE, interpolation=cv2.INTER_NEAREST)
@@ -100,8 +108,8 @@ def contact_sheet(scenes: dict, pixels: np.ndarray, path: Path) -> None:
     cv2.imwrite(str(path), np.concatenate(rows))
 
 
-def main() -> None:
-    fields = config_io.describe(learned.TrainConfig(localiser=learned.LocaliserConfig(task="usb")))
+def build_parser() -> argparse.ArgumentParser:
+    fields = config_io.describe(TrainConfig(localiser=LocaliserConfig(task="usb")))
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="--set fields (TrainConfig; localiser.task follows --task):\n" + fields)
     parser.add_argument("--task", required=True, choices=TASKS)
@@ -110,7 +118,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=None, help="training updates (default: TrainConfig's)")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="TrainConfig overrides")
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    import jax
+    from vital_jax.data import write_json
+    from vital_jax.models import param_count
+    from vital_jax.reach import learned
+    from vital_jax.runs import MetricsLog
+
     log = setup_logging()
     config = learned.TrainConfig(localiser=learned.LocaliserConfig(task=args.task))
     config = config_io.override(config, args.set)

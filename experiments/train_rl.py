@@ -16,28 +16,33 @@ from pathlib import Path
 from common import add_distributed_arguments, setup_logging, start_processes
 
 from vital_jax import config as config_io
-from vital_jax.agents import residual
-from vital_jax.envs import TASKS
-from vital_jax.train import train_rl
+from vital_jax.agents.config import RL_METHODS, rl_preset
+from vital_jax.envs.names import TASKS
 
 
-def main() -> None:
-    fields = config_io.describe(residual.rl_preset("cpu", "vital"), residual.rl_preset("paper", "vital"))
+def build_parser() -> argparse.ArgumentParser:
+    fields = config_io.describe(rl_preset("cpu", "vital"), rl_preset("paper", "vital"))
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="--set fields (the cpu preset's values for vital, the paper's where "
                                             "they differ):\n" + fields)
     parser.add_argument("--task", required=True, choices=TASKS)
-    parser.add_argument("--method", default="vital", choices=residual.METHODS)
+    parser.add_argument("--method", default="vital", choices=RL_METHODS)
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--bc", type=Path, required=True, help="the BC run directory (train_bc.py --out)")
     parser.add_argument("--data", type=Path, default=None, help="demonstrations for RLPD (default: the BC data)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides (fields below)")
     add_distributed_arguments(parser)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
+    from vital_jax.train import train_rl
+
     start_processes(args)
     log = setup_logging()
-    config = config_io.override(residual.rl_preset(args.preset, args.method), args.set)
+    config = config_io.override(rl_preset(args.preset, args.method), args.set)
     train_rl(config, args.task, args.bc, args.out, args.data)
     log.info("wrote %s", args.out)
 

@@ -62,7 +62,7 @@ def test_collect_subsample_inspect_cli(tmp_path):
     assert summary["task"] == "pick" and summary["episodes"] == 2
     assert len(list(raw.glob("episode_*.npz"))) == 2
     assert script("subsample.py", "--data", raw, "--hz", 6, "--out", demos).returncode == 0
-    done = script("inspect_data.py", demos, "--json", tmp_path / "report.json")
+    done = script("inspect_data.py", "--data", demos, "--json", tmp_path / "report.json")
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     raw_lengths = [e["length"] for e in json.loads((raw / "metadata.json").read_text())["episodes"]]
@@ -70,7 +70,7 @@ def test_collect_subsample_inspect_cli(tmp_path):
     assert report["lengths"] == [-(-n // 5) for n in raw_lengths]  # every 5th observation, the first kept
     assert report["fields"]["actions"] == {"shape": ["T", 5], "dtype": "float32"}
     (demos / "episode_00001.npz").write_bytes((demos / "episode_00001.npz").read_bytes()[:200])
-    done = script("inspect_data.py", demos)
+    done = script("inspect_data.py", "--data", demos)
     assert done.returncode != 0 and "episode_00001.npz" in done.stderr and "truncated" in done.stderr
 
 

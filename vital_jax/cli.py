@@ -8,7 +8,9 @@ checkout's `experiments/`, as `vital_jax/assets` is its `assets/`), so a non-edi
 
 from __future__ import annotations
 
+import argparse
 import ast
+import importlib.util
 import runpy
 import sys
 from pathlib import Path
@@ -27,6 +29,19 @@ def summary(script: Path) -> str:
     """The first line of the script's module docstring (read, not run: nothing heavy is imported)."""
     doc = ast.get_docstring(ast.parse(script.read_text()))
     return doc.strip().splitlines()[0] if doc else ""
+
+
+def parser(name: str) -> argparse.ArgumentParser:
+    """The argument parser of command `name` (its script's `build_parser()`), built without running the script.
+    Building it imports no JAX: every script parses its arguments before it loads what does the work."""
+    script = commands()[name]
+    if str(script.parent) not in sys.path:
+        sys.path.insert(0, str(script.parent))  # the scripts import `common` beside them
+    spec = importlib.util.spec_from_file_location(f"vital_jax_command_{script.stem}", script)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the script runs
+    spec.loader.exec_module(module)
+    return module.build_parser()
 
 
 def usage() -> str:

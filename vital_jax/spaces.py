@@ -12,13 +12,14 @@ Everything that the simulator, the datasets, the importer, reaching and the depl
   * reward: a success bonus plus a dense term, minus the L1 distance of the task's tool point to its goal.
 
 Functions take numpy or JAX arrays and answer in the same kind (jit- and vmap-able with JAX inputs).
-Units: metres, radians, seconds, µT.
+Units: metres, radians, seconds, µT. The module imports numpy only (JAX when a JAX array comes in), so the
+command lines that read its names start in a fraction of a second.
 """
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
+import sys
+
 import numpy as np
 
 RELATIVE_ACTIONS = ("dx", "dy", "dz", "dyaw")  # the first four action dims, always relative, heading frame
@@ -42,8 +43,12 @@ TOUCH_MEMORY_SCALE = 0.005  # m: policies read dx, dy, dz / TOUCH_MEMORY_SCALE (
 
 
 def _xp(*arrays):
-    """jax.numpy when any input is a JAX array (or tracer), numpy otherwise."""
-    return jnp if any(isinstance(a, jax.Array) for a in arrays) else np
+    """jax.numpy when any input is a JAX array (or tracer), numpy otherwise. Without jax imported there is no
+    JAX array, so nothing here imports it."""
+    jax = sys.modules.get("jax")
+    if jax is not None and any(isinstance(a, jax.Array) for a in arrays):
+        return jax.numpy
+    return np
 
 
 def heading_to_world(dx, dy, yaw):

@@ -10,11 +10,11 @@ All three use the random shift and colour jitter of the paper. The agent is two 
 `init(rng, config, normaliser) -> BCState` and `update(config, state, batch) -> (state, metrics)`;
 `train_step` samples the batch from the dataset on the device and updates, in one jit.
 Losses are the MSE between the predicted and the demonstrated action chunk, in normalised action units.
+`BCConfig` and `bc_preset` live in `vital_jax.agents.config` (importable without JAX) and are named here too.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -23,84 +23,14 @@ import optax
 from flax import struct
 
 from vital_jax import parallel, spaces
+from vital_jax.agents.config import BC_METHODS, SEMANTIC_METHODS, TACTILE_METHODS, BCConfig, bc_preset  # noqa: F401
 from vital_jax.augment import AugmentConfig, augment
-from vital_jax.config import check_fields, from_dict
+from vital_jax.config import from_dict
 from vital_jax.data import DatasetArrays, Normaliser, sample_batch
-from vital_jax.models import BCModelConfig, BCPolicy, bc_model_preset
+from vital_jax.models import BCModelConfig, BCPolicy
 from vital_jax.runs import Checkpointer, read_run_json
 
-METHODS = ("baku", "visk", "vital_bc", "baku_semantic")
-TACTILE_METHODS = ("visk", "vital_bc")
-SEMANTIC_METHODS = ("vital_bc", "baku_semantic")
-
-
-@dataclasses.dataclass(frozen=True)
-class BCConfig:
-    """A BC run. Fresh instances come from `bc_preset`; the resolved config is saved with the run.
-
-    Attributes:
-      method: one of METHODS (sets model.use_tactile and augment.semantic).
-      preset: the preset it came from ("cpu" or "paper").
-      model, augment: the network and the image augmentation.
-      learning_rate, batch_size, iterations: Adam's step size, samples per update, updates in the run.
-      log_every, eval_every, checkpoint_every: in updates; eval_episodes: simulator episodes per evaluation.
-      seed: seeds initialisation, sampling, augmentation and dropout.
-      ensemble: how the policy acts on its chunks: their temporal ensemble (the paper's appendix A1, ACT's
-        m = 0.01), or False the newest chunk's first action. Training is the same either way; the BC actor,
-        the residual RL's base and the export follow this field.
-    """
-
-    method: str = "vital_bc"
-    preset: str = "paper"
-    model: BCModelConfig = BCModelConfig()
-    augment: AugmentConfig = AugmentConfig()
-    learning_rate: float = 1e-4
-    batch_size: int = 256
-    iterations: int = 20_000
-    log_every: int = 100
-    eval_every: int = 5_000
-    checkpoint_every: int = 1_000
-    eval_episodes: int = 20
-    seed: int = 0
-    ensemble: bool = True
-
-    def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        check_fields(self, positive=("learning_rate", "batch_size", "iterations", "log_every", "checkpoint_every",
-                                     "eval_episodes"), non_negative=("eval_every",))
-        tactile = self.method in TACTILE_METHODS
-        if self.model.use_tactile != tactile:
-            raise ValueError(f"method {self.method!r} {'uses' if tactile else 'does not use'} "
-                             f"tactile, but model.use_tactile is {self.model.use_tactile}")
-        if self.augment.semantic != (self.method in SEMANTIC_METHODS):
-            raise ValueError(f"semantic augmentation is what makes {' and '.join(SEMANTIC_METHODS)}; method "
-                             f"{self.method!r} has augment.semantic={self.augment.semantic}")
-
-
-def bc_preset(preset: str, method: str, action_dim: int) -> BCConfig:
-    """The named preset for `method` and a task with `action_dim` action values.
-
-    "paper": the paper's hyperparameters (Adam 1e-4, batch 256, 128 px, ResNet-18, 20k updates), with the
-      paper's random crop (a shift of up to 4 px) and colour jitter.
-    "cpu": the same code sized for a 2-core CPU: the cpu model (64 px), batch 64, 3k updates, colour jitter
-      but no random shift. A shift moves the target in the wrist image while the label stays, and where the
-      target sits relative to the fixed gripper is the cue this policy servoes on: on USB with 32
-      demonstrations, a shift of 1 px (2 px at 128) cut held-out R^2 of the lateral actions from 0.77-0.83 to
-      0.41-0.60, and in-domain success from 7/25 to 1/25 (README, "BC design choices"). It acts on the
-      newest chunk's first action, not their temporal ensemble: ensembling 10 chunks at 6 Hz averages 1.7 s
-      of predictions, most made before the tool touched, so the search by feel reacts late (on USB, the same
-      network first touches 5.2 mm from the hole's axis instead of 4.4 and pushes at the 36 N cap; eval.py
-      in-domain 2/50 ensembled, 14/50 not; README, "BC design choices").
-    """
-    model = dataclasses.replace(bc_model_preset(preset), use_tactile=method in TACTILE_METHODS, action_dim=action_dim)
-    augment_config = AugmentConfig(semantic=method in SEMANTIC_METHODS)
-    if preset == "paper":
-        return BCConfig(method, preset, model, augment_config)
-    if preset == "cpu":
-        return BCConfig(method, preset, model, dataclasses.replace(augment_config, crop_pad=0), batch_size=64,
-                        iterations=3_000, eval_every=1_000, checkpoint_every=500, log_every=50, ensemble=False)
-    raise ValueError(f"unknown preset {preset!r}; known: cpu, paper")
+METHODS = BC_METHODS
 
 
 class BCState(struct.PyTreeNode):

@@ -13,12 +13,12 @@ visual and tactile observations". The README says so beside the RLPD numbers.
 
 Everything here is pure: `init(rng, config, feature_dim, action_dim) -> RLState` and
 `update(config, state, sample_fn, offset_scale) -> (state, metrics)`, where the UTD critic updates run as
-one `lax.scan` and the actor is updated once after them.
+one `lax.scan` and the actor is updated once after them. `RLConfig` and `rl_preset` live in
+`vital_jax.agents.config` (importable without JAX) and are named here too.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -26,102 +26,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from vital_jax.config import check_fields
+from vital_jax.agents.config import RL_METHODS, RLConfig, rl_preset  # noqa: F401
 from vital_jax.models.rl import CriticEnsemble, SquashedActor
 from vital_jax.runs import Checkpointer
 
-METHODS = ("vital", "rlpd")
-
-
-@dataclasses.dataclass(frozen=True)
-class RLConfig:
-    """An RL run (`rl_preset` gives fresh ones; the resolved config is saved with the run).
-
-    Attributes:
-      method: "vital" (residual on the BC policy) or "rlpd" (from scratch, half-demonstration batches).
-      num_worlds: simulated worlds stepped together; env_steps: transitions in the whole run.
-      utd: critic updates per batched environment step (utd / num_worlds per transition).
-      batch_size, n_step, discount, tau (Polyak rate of the target critics), actor_lr, critic_lr.
-      critic_members, critic_hidden, actor_hidden: the networks (LayerNorm critics).
-      target_members: members whose minimum forms the target (RLPD's random subset; 2 of 2 is DDPG's min).
-      noise_start, noise_end, noise_steps: exploration std schedule linear(start, end, steps) over
-        transitions, in units of the offset scale; noise_clip bounds the target policy's smoothing noise.
-      actor_l2: L2 weight penalty on the actor; offset_fraction: the residual bound as a fraction of the
-        data's largest absolute action (vital only).
-      replay: "pixels" (store images; augment and encode at every sample, the paper's way) or
-        "features" (encode `feature_copies` augmented copies once at insertion, sample among them).
-      semantic: semantic background augmentation of replayed images (ViTaL yes; RLPD no, as in the paper).
-      demo_fraction: share of each batch drawn from the demonstrations (RLPD 0.5).
-      warmup_steps: transitions collected before the first update.
-      actor_warmup_steps: transitions before the first actor update: until then only the critics learn, so
-        the residual stays zero (the BC policy) instead of following an untrained critic.
-    """
-
-    method: str = "vital"
-    preset: str = "paper"
-    num_worlds: int = 1
-    env_steps: int = 16_000
-    utd: int = 16
-    batch_size: int = 256
-    n_step: int = 3
-    discount: float = 0.99
-    tau: float = 0.01
-    actor_lr: float = 1e-4
-    critic_lr: float = 1e-4
-    critic_members: int = 2
-    target_members: int = 2
-    critic_hidden: tuple[int, ...] = (1024, 1024)
-    actor_hidden: tuple[int, ...] = (1024,)
-    noise_start: float = 0.25
-    noise_end: float = 0.1
-    noise_steps: int = 5_000
-    noise_clip: float = 0.3
-    actor_l2: float = 1e-4
-    offset_fraction: float = 0.2
-    replay: str = "pixels"
-    feature_copies: int = 4
-    semantic: bool = True
-    demo_fraction: float = 0.0
-    warmup_steps: int = 256
-    actor_warmup_steps: int = 2_000
-    log_every: int = 10
-    checkpoint_every: int = 200
-    eval_every: int = 0
-    eval_episodes: int = 20
-    seed: int = 0
-
-    def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if self.replay not in ("pixels", "features"):
-            raise ValueError(f"replay must be 'pixels' or 'features', got {self.replay!r}")
-        if not 1 <= self.target_members <= self.critic_members:
-            raise ValueError(f"target_members must be in 1..critic_members={self.critic_members}")
-        check_fields(self, positive=("num_worlds", "env_steps", "utd", "batch_size", "n_step", "actor_lr",
-                                     "critic_lr", "feature_copies", "log_every", "checkpoint_every", "eval_episodes",
-                                     "noise_steps"),
-                     non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "warmup_steps",
-                                   "actor_warmup_steps", "eval_every"),
-                     fractions=("discount", "tau", "offset_fraction", "demo_fraction"))
-
-
-def rl_preset(preset: str, method: str) -> RLConfig:
-    """"paper": the paper's settings (one robot, 16k steps, UTD 16, batch 256, pixel replay with
-    augmentation). "cpu": 8 worlds, UTD 16 per batched step (2 per transition), feature replay."""
-    rlpd = {"critic_members": 10, "target_members": 2, "demo_fraction": 0.5, "semantic": False}
-    if preset == "paper":
-        config = RLConfig(method=method, preset=preset)
-        if method == "rlpd":
-            config = dataclasses.replace(config, actor_hidden=(256,) * 4, critic_hidden=(256, 256), **rlpd)
-        return config
-    if preset == "cpu":
-        config = RLConfig(method=method, preset=preset, num_worlds=8, env_steps=8_000, utd=16, batch_size=256,
-                          critic_hidden=(256, 256), actor_hidden=(256,), replay="features", noise_steps=4_000,
-                          log_every=10, checkpoint_every=100)
-        if method == "rlpd":
-            config = dataclasses.replace(config, actor_hidden=(256,) * 4, **rlpd)
-        return config
-    raise ValueError(f"unknown preset {preset!r}; known: cpu, paper")
+METHODS = RL_METHODS
 
 
 class RLState(struct.PyTreeNode):

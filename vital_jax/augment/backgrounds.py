@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from vital_jax.augment.config import FAMILY_NAMES
+
 NOISE_OCTAVES = 4
 VORONOI_MAX_CELLS = 12
 MAX_SHAPES = 6
@@ -175,3 +177,4 @@ FAMILIES = {
          "disc": (MAX_SHAPES,), "present": (MAX_SHAPES,), "colours": (MAX_SHAPES, 3)},
         _distractor_shapes),
 }
+assert tuple(FAMILIES) == FAMILY_NAMES, "vital_jax.augment.config.FAMILY_NAMES must name FAMILIES in order"

@@ -7,7 +7,6 @@ checked in Python at trace time and raise ValueError naming the argument.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax
@@ -15,48 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from vital_jax.augment.backgrounds import (FAMILIES, Draws, Family, interpolation_matrix, num_uniforms,
-                                           unflatten)
+from vital_jax.augment.backgrounds import FAMILIES, Draws, Family, interpolation_matrix, num_uniforms, unflatten
+from vital_jax.augment.config import AugmentConfig
 
 REFERENCE_SIZE = 128  # the image size at which pixel amounts in AugmentConfig are given (the paper's)
 LUMA = (0.299, 0.587, 0.114)  # ITU-R 601 weights of R, G, B in grey
-
-
-@dataclasses.dataclass(frozen=True)
-class AugmentConfig:
-    """What `augment` does. Pixel amounts marked "at 128 px" scale with the image height (rounded, at least 1
-    unless 0); colour strengths are the half-widths of uniform ranges around no change."""
-
-    semantic: bool = True  # replace the background outside the relevance mask
-    semantic_prob: float = 1.0  # the fraction of images (drawn per image) whose background is replaced
-    crop_pad: int = 4  # random shift: replicate-pad this many pixels (at 128 px) and take a random window
-    colour_jitter: bool = True
-    brightness: float = 0.3  # scale colours by U[1 - b, 1 + b]
-    contrast: float = 0.3  # blend with the mean grey by a factor U[1 - c, 1 + c]
-    saturation: float = 0.3  # blend with per-pixel grey by a factor U[1 - s, 1 + s]
-    hue: float = 0.05  # rotate colours about the grey axis by U[-h, h] turns
-    mask_jitter: int = 1  # erode or dilate the mask by up to this many pixels (at 128 px); 0 keeps it exact
-    background_size: int = 32  # side of the grid the backgrounds are drawn on before bilinear upsampling, px
-    family_weights: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)  # relative odds of FAMILIES, in its order
-    lighting: float = 0.4  # a linear gradient scales the background by up to 1 -/+ this across the image
-    blur_prob: float = 0.3  # probability of blurring the background
-    blur_sigma: float = 1.0  # largest Gaussian blur sigma, in background-grid pixels
-
-    def __post_init__(self):
-        if len(self.family_weights) != len(FAMILIES):
-            raise ValueError(f"family_weights: expected {len(FAMILIES)} weights for {tuple(FAMILIES)}, "
-                             f"got {len(self.family_weights)}")
-        if min(self.family_weights) < 0 or sum(self.family_weights) <= 0:
-            raise ValueError(f"family_weights: must be non-negative with a positive sum, got {self.family_weights}")
-        for name in ("crop_pad", "mask_jitter"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
-        if self.background_size < 1:
-            raise ValueError(f"background_size: must be >= 1, got {self.background_size}")
-        if not 0.0 <= self.semantic_prob <= 1.0:
-            raise ValueError(f"semantic_prob: must be in [0, 1], got {self.semantic_prob}")
-        if not 0.0 <= self.blur_prob <= 1.0:
-            raise ValueError(f"blur_prob: must be in [0, 1], got {self.blur_prob}")
 
 
 def scaled_pixels(pixels_at_128: int, size: int) -> int:

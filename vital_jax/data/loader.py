@@ -22,7 +22,8 @@ from flax import struct
 
 from vital_jax.data.errors import DatasetError
 from vital_jax.data.format import iter_episodes, read_metadata, relevance_mask
-from vital_jax.data.stats import Normaliser, read_stats
+from vital_jax.data.normaliser import Normaliser
+from vital_jax.data.stats import read_stats
 from vital_jax.images import resize
 from vital_jax.spaces import episode_touch_memory
 

@@ -63,11 +63,10 @@ from __future__ import annotations
 import dataclasses
 import pickle
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from vital_jax.data.errors import DatasetError
 from vital_jax.data.format import DatasetWriter
@@ -76,6 +75,9 @@ from vital_jax.data.rate import subsample_episode
 from vital_jax.images import square_resize
 from vital_jax.spaces import (ACTION_NAMES, BASELINE_READINGS, GRIPPER_RANGE, TACTILE_DIM, action_spec,
                               tactile_baseline, world_to_heading)
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation  # imported where used: 0.5 s of start-up
 
 UNSAFE_PICKLE = ("unpickling anything else can execute arbitrary code; pass --trust-pickle (trust_pickle=True) "
                  "only for files you trust, such as recordings you made yourself")
@@ -187,6 +189,8 @@ def _field(episode: dict, key: str, where: str, length: int | None = None, ndim:
 
 def tool_rotations(cartesian: np.ndarray, where: str) -> Rotation:
     """Tool rotations in the base frame from cartesian_states (T, 6) axis-angle (rad) or (T, 7) quaternion xyzw."""
+    from scipy.spatial.transform import Rotation
+
     orientation = np.asarray(cartesian[:, 3:], np.float64)
     try:
         if orientation.shape[1] == 3:
@@ -207,6 +211,8 @@ def heading_yaw(rotations: Rotation) -> np.ndarray:
 
 def roll_pitch_change(rotations: Rotation, yaw: np.ndarray) -> float:
     """rad: the largest rotation, over an episode, of the tool's yaw-free attitude away from its first frame."""
+    from scipy.spatial.transform import Rotation
+
     attitude = Rotation.from_euler("z", -yaw[:, None]) * rotations
     return float((attitude[0].inv() * attitude).magnitude().max())
 

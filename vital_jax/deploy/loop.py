@@ -31,16 +31,18 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import cv2
 import numpy as np
 
 from vital_jax.deploy.hardware import (AdapterTimeout, Arm, Camera, DepthCamera, HardwareError, Skin,
                                        call_with_timeout)
-from vital_jax.deploy.policy import Policy
 from vital_jax.deploy.safety import SafetyStop, UnsafeInput, tactile_magnitude
 from vital_jax.spaces import heading_to_world
+
+if TYPE_CHECKING:
+    from vital_jax.deploy.policy import Policy
 
 STOPPING = (UnsafeInput, AdapterTimeout, HardwareError)
 

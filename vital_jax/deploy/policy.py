@@ -51,6 +51,7 @@ from vital_jax.agents import bc, residual
 from vital_jax.data import Normaliser
 from vital_jax.deploy.aot import load_act, observation_example
 from vital_jax.deploy.format import ExportError, load_params, read_policy_json
+from vital_jax.deploy.names import RUNTIMES
 from vital_jax.deploy.onnx_act import INTRA_OP_THREADS, load_onnx_act
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
@@ -58,7 +59,6 @@ from vital_jax.images import square_resize
 from vital_jax.policy.load import make_actor
 
 # How `act` runs the network. "jit" needs no artefact: it traces the actor at load.
-RUNTIMES = ("onnx", "jax.export", "jit")
 # The default is the first of these that the export holds and this machine can run. On a CPU, onnxruntime beat
 # XLA's program at the median and in the tail (README, "Deploying on the robot"); elsewhere the jax.export
 # artefact runs on the accelerator, and onnxruntime would run on the CPU.

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from vital_jax.envs.names import SETTING_NAMES
 from vital_jax.envs.world import Distractor, SceneVariant
 
 
@@ -73,6 +74,7 @@ SETTINGS = {
     "spatial_scene": Setting("spatial_scene", SPATIAL_XY, SCENES),
     "far": Setting("far", FAR_XY, SCENES, far_start=True, reach_seconds=8.0),
 }
+assert tuple(SETTINGS) == SETTING_NAMES, "vital_jax.envs.names.SETTING_NAMES must name SETTINGS in order"
 
 
 def get_setting(name: str) -> Setting:

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from vital_jax.envs.names import TASKS
 from vital_jax.envs.world import WorldSpec
 
 
@@ -319,8 +320,6 @@ def _build(name: str) -> Task:
                          episode_seconds=8.0, **local)
     raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
 
-
-TASKS = ("usb", "plug", "key", "card", "pick")
 
 
 def make_task(name: str, world_overrides: dict | None = None) -> Task:

@@ -38,8 +38,9 @@ from vital_jax.envs.core import VisuotactileEnv
 from vital_jax.envs.rollout import rollout
 from vital_jax.envs.settings import Setting
 from vital_jax.reach.camera import deproject, project
+from vital_jax.reach.config import LOCALISERS, TARGET_PROMPTS
 from vital_jax.reach.learned import LearnedLocaliser, LocaliserConfig
-from vital_jax.reach.localisers import (TARGET_PROMPTS, Localiser, MolmoHTTPLocaliser, MolmoLocaliser, NotFound,
+from vital_jax.reach.localisers import (Localiser, MolmoHTTPLocaliser, MolmoLocaliser, NotFound,
                                         OracleLocaliser)
 
 REACH_SECONDS = get_setting("far").reach_seconds  # the reach's share of a far episode; then Task.episode_seconds
@@ -47,8 +48,6 @@ DEPTH_WINDOW = 3  # px: the median over 3 x 3 pixels suits the simulator's 64-12
 # Random training positions for the learned localiser: a square that covers every evaluation position
 # (settings.SPATIAL_XY and FAR_XY lie within 0.32 m of the centre) and stays on the 0.8 m mat.
 POSITION_HALF_RANGE = 0.34
-LOCALISERS = ("oracle", "learned", "molmo")
-
 LocaliserFor = Callable[[np.ndarray], Localiser]  # a world's true target pixel (u, v) -> that world's localiser
 
 

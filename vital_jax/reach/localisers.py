@@ -25,16 +25,6 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 
-# What each task's reaching phase points at. The paper names the object ("localize target objects specified
-# via natural language"), not the words; these follow Molmo's pointing requests ("Point to the ...").
-TARGET_PROMPTS = {
-    "usb": "Point to the USB port.",
-    "plug": "Point to the power socket.",
-    "key": "Point to the lock.",
-    "card": "Point to the card reader.",
-    "pick": "Point to the red block.",
-}
-
 
 @dataclasses.dataclass(frozen=True)
 class Detection:
