@@ -7,6 +7,7 @@ import json
 import shutil
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import jax
@@ -108,7 +109,7 @@ def test_inspect_reports_an_invalid_dataset(dataset, tmp_path):
     metadata["episodes"][0].pop("length")
     (copy / "metadata.json").write_text(json.dumps(metadata))
     report = tmp_path / "report.json"
-    result = subprocess.run([sys.executable, str(ROOT / "experiments" / "inspect_data.py"), str(copy), "--json",
+    result = subprocess.run([sys.executable, str(ROOT / "experiments" / "inspect_data.py"), "--data", str(copy), "--json",
                              str(report)], capture_output=True, text=True)
     written = json.loads(report.read_text())
     assert result.returncode == 1 and written["valid"] is False and "episodes[0]" in written["error"]
@@ -430,3 +431,47 @@ def test_metrics_log_writes_jsonl_and_tensorboard_and_resumes_at_a_checkpoint(tm
     with MetricsLog(tmp_path / "other", "step", write=False) as log:
         log.write({"step": 1, "loss": 1.0})
     assert not (tmp_path / "other").exists()
+
+
+class FakeWandb:
+    """Records what MetricsLog asks of `wandb` (the real one is an optional extra, checked once by hand: README)."""
+
+    def __init__(self):
+        self.runs = []
+
+    def init(self, **kwargs):
+        run = types.SimpleNamespace(kwargs=kwargs, metrics=[], logged=[], finished=False)
+        run.define_metric = lambda name, step_metric=None: run.metrics.append((name, step_metric))
+        run.log = run.logged.append
+        run.finish = lambda: setattr(run, "finished", True)
+        self.runs.append(run)
+        return run
+
+
+def test_metrics_log_goes_to_wandb_only_when_asked_and_resumes_the_same_run(tmp_path, monkeypatch):
+    from vital_jax.runs import MetricsLog
+
+    fake = FakeWandb()
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    (tmp_path / "config.json").write_text(json.dumps({"bc": {"seed": 3}}))
+    monkeypatch.delenv("VITAL_WANDB", raising=False)
+    with MetricsLog(tmp_path, "step") as log:
+        log.write({"step": 1, "loss": 1.0})
+    assert fake.runs == [] and not (tmp_path / "wandb_id").exists()
+    monkeypatch.setenv("VITAL_WANDB", "offline")
+    for last in (0, 1):  # a run, then its resume from the checkpoint at step 1
+        with MetricsLog(tmp_path, "step", last=last) as log:
+            log.write({"step": 2, "loss": 0.5, "setting": "scene", "done": True})
+    first, resumed = fake.runs
+    assert first.kwargs["id"] == resumed.kwargs["id"] == (tmp_path / "wandb_id").read_text().strip()
+    assert first.kwargs["mode"] == "offline" and first.kwargs["dir"] == str(tmp_path)
+    assert first.kwargs["config"] == {"bc": {"seed": 3}} and first.kwargs["name"] == tmp_path.name
+    assert first.metrics == [("step", None), ("*", "step")] and first.finished and resumed.finished
+    assert first.logged == [{"step": 2, "loss/scene": 0.5}]  # the TensorBoard tags; no booleans or strings
+    monkeypatch.setenv("VITAL_WANDB", "yes")
+    with pytest.raises(ValueError, match="VITAL_WANDB='yes'"):
+        MetricsLog(tmp_path, "step", last=2)
+    monkeypatch.setenv("VITAL_WANDB", "offline")
+    monkeypatch.setitem(sys.modules, "wandb", None)  # not installed
+    with pytest.raises(RuntimeError, match="wandb is not installed"):
+        MetricsLog(tmp_path, "step", last=2)

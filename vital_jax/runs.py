@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import time
 from pathlib import Path
@@ -131,6 +132,35 @@ def truncate_metrics(path: Path, key: str, last: int) -> None:
     path.write_text("".join(line + "\n" for line in kept))
 
 
+WANDB_MODES = ("offline", "online")
+
+
+def wandb_run(run_dir: Path, step_key: str):
+    """The W&B run `MetricsLog` also logs to, or None when VITAL_WANDB is unset or empty. A mode other than
+    WANDB_MODES, or wandb missing, is an error rather than a run logged nowhere."""
+    mode = os.environ.get("VITAL_WANDB", "")
+    if not mode:
+        return None
+    if mode not in WANDB_MODES:
+        raise ValueError(f"VITAL_WANDB={mode!r}: expected one of {WANDB_MODES} (or unset)")
+    try:
+        import wandb
+    except ImportError:
+        raise RuntimeError(f"VITAL_WANDB={mode} but wandb is not installed: pip install -e '.[wandb]'") from None
+    id_path = run_dir / "wandb_id"
+    run_id = id_path.read_text().strip() if id_path.is_file() else secrets.token_hex(4)
+    id_path.parent.mkdir(parents=True, exist_ok=True)
+    id_path.write_text(run_id + "\n")
+    config_path = run_dir / "config.json"
+    config = json.loads(config_path.read_text()) if config_path.is_file() else {}
+    # create_new: BC trains several seeds in one process, each its own run.
+    run = wandb.init(project=os.environ.get("WANDB_PROJECT", "vital_jax"), name=run_dir.name, id=run_id,
+                     resume="allow", dir=str(run_dir), mode=mode, config=config, reinit="create_new")
+    run.define_metric(step_key)
+    run.define_metric("*", step_metric=step_key)
+    return run
+
+
 class MetricsLog:
     """A run's metrics as RUN/metrics.jsonl (one JSON record per line) and the same numbers as TensorBoard
     scalars in RUN/tensorboard/ (tensorboardX event files, no TensorFlow: `tensorboard --logdir runs`).
@@ -139,14 +169,21 @@ class MetricsLog:
     JSONL (`truncate_metrics`) and purged in TensorBoard (a session start at step last + 1, which hides the
     earlier events from that step on), since the resumed run writes them again. `step_key` names a record's
     step field ("step", "iteration"). `write=False` (a process other than the first) writes nothing.
+
+    With `VITAL_WANDB=offline` (or `online`) in the environment and `wandb` installed (the `wandb` extra), the
+    same records also go to a Weights & Biases run kept in RUN/wandb/ (offline: `wandb sync RUN/wandb/offline-*`
+    uploads it later), named after the run directory, with RUN/config.json as its config, in the project
+    `WANDB_PROJECT` (default "vital_jax"). Its id is kept in RUN/wandb_id, so a resumed run goes on in the same
+    W&B run; the records a resume writes again appear twice there (W&B cannot purge), each at its own step.
     """
 
     def __init__(self, run_dir: Path, step_key: str, last: int = 0, write: bool = True):
         from tensorboardX import SummaryWriter
 
         self.step_key, self.path = step_key, Path(run_dir) / "metrics.jsonl"
-        self.file = self.board = None
+        self.file = self.board = self.wandb = None
         if write:
+            self.wandb = wandb_run(Path(run_dir), step_key)
             truncate_metrics(self.path, step_key, last)
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.file = self.path.open("a")
@@ -164,14 +201,19 @@ class MetricsLog:
         self.file.flush()
         step = int(record[self.step_key])
         groups = [v for v in record.values() if isinstance(v, str)]  # e.g. an evaluation's setting
-        for name, value in record.items():
-            if name != self.step_key and isinstance(value, (int, float)) and not isinstance(value, bool):
-                self.board.add_scalar("/".join([name, *groups]), value, step)
+        scalars = {"/".join([name, *groups]): value for name, value in record.items()
+                   if name != self.step_key and isinstance(value, (int, float)) and not isinstance(value, bool)}
+        for tag, value in scalars.items():
+            self.board.add_scalar(tag, value, step)
+        if self.wandb is not None:
+            self.wandb.log({self.step_key: step, **scalars})
 
     def close(self) -> None:
         if self.file is not None:
             self.file.close()
             self.board.close()
+        if self.wandb is not None:
+            self.wandb.finish()
 
     def __enter__(self):
         return self
