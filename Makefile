@@ -25,12 +25,13 @@ lock:
 	.venv-lock/bin/python -m pip freeze --all --exclude-editable | grep -v "^vital" >> constraints.txt
 	rm -rf .venv-lock
 
-# The main job: demonstrations -> ViTaL-BC -> residual RL (ViTaL) and RLPD -> evaluation -> report.
+# The main job: demonstrations -> ViTaL-BC -> residual RL (ViTaL) -> evaluation -> report. The RLPD baseline is
+# in `make baselines` (or here with RL_METHODS="rl rlpd"): its ten critics make it the dearest stage on a CPU.
 # Every stage resumes: finished stages are skipped (their outputs exist), training resumes from checkpoints.
 PRESET ?= cpu
 EVAL_EPISODES ?= 50
 SETTINGS_EVAL ?= in_domain scene
-RL_METHODS ?= rl rlpd
+RL_METHODS ?= rl
 BC_SET ?=
 BC_OVERRIDES := $(if $(strip $(BC_SET)),--set $(BC_SET))
 EVALS := $(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/vital_bc_$(s).json $(RUN)/eval/vital_$(s).json) \
@@ -69,8 +70,9 @@ $(RUN)/eval/vital_%.json: $(RUN)/rl/done
 $(RUN)/eval/rlpd_%.json: $(RUN)/rlpd/done
 	$(PY) experiments/eval.py --run $(RUN)/rlpd --setting $* --episodes $(EVAL_EPISODES) --json $@
 
-# The paper's BC baselines beside ViTaL-BC (issue table 1): BAKU (vision only) and ViSk (vision + touch), trained
-# on the same demonstrations and evaluated in the same settings; `make baselines` adds them to the report.
+# The paper's baselines beside ViTaL (its Table 1): BAKU (vision only) and ViSk (vision + touch), trained on the
+# same demonstrations and evaluated in the same settings, and RLPD (RL from scratch on the same features, with
+# half-demonstration batches) in-domain; `make baselines` adds them to the report.
 BASELINES := baku visk
 define baseline_rules
 $(RUN)/$(1)/done: $(RUN)/demos/metadata.json
@@ -85,7 +87,8 @@ $(foreach method,$(BASELINES),$(eval $(call baseline_rules,$(method))))
 BASELINE_EVALS := $(foreach m,$(BASELINES),$(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/$(m)_$(s).json))
 
 baselines: install
-	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/vital_bc_$(s).json)
+	@$(MAKE) --no-print-directory $(BASELINE_EVALS) $(RUN)/eval/rlpd_in_domain.json \
+	    $(foreach s,$(SETTINGS_EVAL),$(RUN)/eval/vital_bc_$(s).json)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
 
 # What touch is worth (README, "Touch"): BAKU, ViSk, ViTaL-BC, ViTaL and the same residual RL on BAKU (no touch

@@ -98,6 +98,28 @@ def test_help_lists_every_field_set_accepts_with_its_type_and_value():
     assert listed["model.image_size"][4] == "128" and listed["model.layers"][2] == "int"
 
 
+def test_loss_counts_only_the_real_steps_of_each_chunk(data_dir):
+    """Chunks that run past their episode's end are padded; the loss is the mean over the real steps only,
+    recomputed here from the network's own prediction, and padding targets do not move it."""
+    config = tiny("vital_bc")
+    data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
+    batch = sample_batch(jax.random.PRNGKey(0), jax.device_put(data.arrays), 32)
+    valid = np.asarray(batch["chunk_valid"])
+    assert valid[:, 0].all() and not valid.all()  # a chunk starts at a real step; some run past the end
+    state = bc.init(jax.random.PRNGKey(3), config, data.normaliser())
+    inputs = bc.model_inputs(config, state.normaliser, batch["wrist_rgb"], batch["tactile"], batch["touch"],
+                             batch["relevance"], jax.random.PRNGKey(4))
+    target = state.normaliser.actions(batch["actions"])
+    key = jax.random.PRNGKey(5)
+    loss = float(bc.loss_fn(config, state.params, inputs, target, batch["chunk_valid"], key))
+    predicted = np.asarray(bc.BCPolicy(config.model).apply(state.params, **inputs, deterministic=False,
+                                                           rngs={"dropout": key}))[:, -1]
+    error = np.square(predicted - np.asarray(target))[valid]
+    assert loss == pytest.approx(float(error.mean()), rel=1e-5)
+    scrambled = np.where(valid[..., None], np.asarray(target), 1e3)
+    assert float(bc.loss_fn(config, state.params, inputs, scrambled, batch["chunk_valid"], key)) == pytest.approx(loss)
+
+
 def test_update_changes_params_and_is_deterministic(data_dir):
     config = tiny("vital_bc")
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)

@@ -124,3 +124,27 @@ def test_update_changes_params_and_is_deterministic(method):
                                                 out(new.actor))))
         assert int(new.updates) == config.utd
     assert runs[0] == runs[1] and np.isfinite(runs[0]["critic_loss"])
+
+
+@pytest.mark.parametrize("actor_q, penalty", [("min", 0.0), ("mean", 0.0), ("min", 0.4)])
+def test_actor_objective_is_the_critics_minimum_or_mean_less_the_offset_penalty(actor_q, penalty):
+    """The actor's objective, recomputed from the critic ensemble applied directly: the batch mean of the
+    members' minimum (DrQ-v2, ViTaL) or mean (RLPD) at the actor's offset, less penalty * mean|Q| * offset^2."""
+    config = dataclasses.replace(small(), actor_q=actor_q, offset_penalty=penalty, actor_l2=0.0)
+    state = residual.init(jax.random.PRNGKey(0), config, FEATURES, ACTIONS)
+    # The actor's output layer starts at zero (offset 0); move every weight so the offset is not.
+    leaves, tree = jax.tree.flatten(state.actor)
+    keys = jax.random.split(jax.random.PRNGKey(2), len(leaves))
+    state = state.replace(actor=jax.tree.unflatten(tree, [x + 0.3 * jax.random.normal(k, x.shape)
+                                                          for x, k in zip(leaves, keys)]))
+    keys = jax.random.split(jax.random.PRNGKey(1), 2)
+    batch = {"features": jax.random.normal(keys[0], (8, FEATURES)), "base": jax.random.normal(keys[1], (8, ACTIONS))}
+    _, metrics = residual._actor_step(config, state, batch)
+    offset = np.asarray(residual.policy_offset(config, state.actor, batch["features"], batch["base"]))
+    critic = CriticEnsemble(config.critic_members, config.critic_hidden)
+    qs = np.asarray(critic.apply(state.critic, jnp.concatenate([batch["features"], batch["base"], offset], -1)))
+    assert qs.shape == (2, 8) and np.abs(qs[0] - qs[1]).max() > 1e-3 and np.abs(offset).mean() > 0.05
+    q = qs.min(0) if actor_q == "min" else qs.mean(0)
+    expected_loss = -q.mean() + penalty * np.abs(q).mean() * np.square(offset).mean()
+    assert float(metrics["actor_q"]) == pytest.approx(float(q.mean()), rel=1e-5)
+    assert float(metrics["actor_loss"]) == pytest.approx(float(expected_loss), rel=1e-5)

@@ -92,10 +92,14 @@ def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array,
     return inputs
 
 
-def loss_fn(config: BCConfig, params, inputs: dict, target: jax.Array, dropout_rng: jax.Array) -> jax.Array:
-    """MSE of the last history step's chunk against `target` (B, chunk, A), normalised units."""
+def loss_fn(config: BCConfig, params, inputs: dict, target: jax.Array, valid: jax.Array,
+            dropout_rng: jax.Array) -> jax.Array:
+    """MSE of the last history step's chunk against `target` (B, chunk, A), normalised units, over the chunk
+    steps that `valid` (B, chunk) marks real: the steps of a chunk that runs past its episode's end are padding
+    (`vital_jax.data.loader`), not demonstrated actions, and do not count (as in the original ViTaL code)."""
     chunks = BCPolicy(config.model).apply(params, **inputs, deterministic=False, rngs={"dropout": dropout_rng})
-    return jnp.mean(jnp.square(chunks[:, -1] - target))
+    weights = valid.astype(target.dtype)[..., None]
+    return jnp.sum(weights * jnp.square(chunks[:, -1] - target)) / (jnp.sum(weights) * target.shape[-1])
 
 
 def _update(config: BCConfig, state: BCState, batch: dict) -> tuple[BCState, dict]:
@@ -104,7 +108,8 @@ def _update(config: BCConfig, state: BCState, batch: dict) -> tuple[BCState, dic
     inputs = model_inputs(config, state.normaliser, batch["wrist_rgb"], batch["tactile"], batch["touch"],
                           batch["relevance"], k_augment)
     target = state.normaliser.actions(batch["actions"])
-    loss, grads = jax.value_and_grad(functools.partial(loss_fn, config))(state.params, inputs, target, k_dropout)
+    loss, grads = jax.value_and_grad(functools.partial(loss_fn, config))(state.params, inputs, target,
+                                                                        batch["chunk_valid"], k_dropout)
     updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads)}

@@ -100,6 +100,11 @@ class RLConfig:
       target_members: members whose minimum forms the target (RLPD's random subset; 2 of 2 is DDPG's min).
       noise_start, noise_end, noise_steps: exploration std schedule linear(start, end, steps) over
         transitions, in units of the offset scale; noise_clip bounds the target policy's smoothing noise.
+      actor_q: what the actor maximises: "min" of the critics (DrQ-v2's and the original ViTaL code's, for
+        two critics) or their "mean" (RLPD's, over its ensemble).
+      offset_penalty: weight of the squared offset in the actor's objective, relative to the critics' mean |Q|
+        (TD3+BC's form: an offset must raise Q by offset_penalty * mean|Q| * offset^2 to be taken; 0.4 is
+        TD3+BC's alpha = 2.5); 0 leaves the actor to the critics alone.
       actor_l2: L2 weight penalty on the actor; offset_fraction: the residual bound as a fraction of the
         data's largest absolute action (vital only).
       replay: "pixels" (store images; augment and encode at every sample, the paper's way) or
@@ -124,12 +129,14 @@ class RLConfig:
     critic_lr: float = 1e-4
     critic_members: int = 2
     target_members: int = 2
-    critic_hidden: tuple[int, ...] = (1024, 1024)
-    actor_hidden: tuple[int, ...] = (1024,)
+    critic_hidden: tuple[int, ...] = (256, 256)  # the paper's hidden dim, 256 (appendix, Table 6)
+    actor_hidden: tuple[int, ...] = (256,)
     noise_start: float = 0.25
     noise_end: float = 0.1
     noise_steps: int = 5_000
     noise_clip: float = 0.3
+    actor_q: str = "mean"
+    offset_penalty: float = 0.0
     actor_l2: float = 1e-4
     offset_fraction: float = 0.2
     replay: str = "pixels"
@@ -147,6 +154,8 @@ class RLConfig:
     def __post_init__(self):
         if self.method not in RL_METHODS:
             raise ValueError(f"method must be one of {RL_METHODS}, got {self.method!r}")
+        if self.actor_q not in ("min", "mean"):
+            raise ValueError(f"actor_q must be 'min' or 'mean', got {self.actor_q!r}")
         if self.replay not in ("pixels", "features"):
             raise ValueError(f"replay must be 'pixels' or 'features', got {self.replay!r}")
         if not 1 <= self.target_members <= self.critic_members:
@@ -154,23 +163,27 @@ class RLConfig:
         check_fields(self, positive=("num_worlds", "env_steps", "utd", "batch_size", "n_step", "actor_lr",
                                      "critic_lr", "feature_copies", "log_every", "checkpoint_every", "eval_episodes",
                                      "noise_steps"),
-                     non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "warmup_steps",
-                                   "actor_warmup_steps", "eval_every"),
+                     non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "offset_penalty",
+                                   "warmup_steps", "actor_warmup_steps", "eval_every"),
                      fractions=("discount", "tau", "offset_fraction", "demo_fraction"))
 
 
 def rl_preset(preset: str, method: str) -> RLConfig:
     """"paper": the paper's settings (one robot, 16k steps, UTD 16, batch 256, pixel replay with
-    augmentation). "cpu": 8 worlds, UTD 16 per batched step (2 per transition), feature replay."""
-    rlpd = {"critic_members": 10, "target_members": 2, "demo_fraction": 0.5, "semantic": False}
+    augmentation). "cpu": 8 worlds, UTD 16 per batched step (2 per transition), feature replay, and for
+    ViTaL an offset penalty of 0.4 (TD3+BC's): without it the actor followed the critics' errors and ended
+    below its base policy in every seed measured (README, "Why the residual collapsed")."""
+    # RLPD's actor is the whole policy: it learns from the first update (a zero actor would stand still).
+    rlpd = {"critic_members": 10, "target_members": 2, "demo_fraction": 0.5, "semantic": False,
+            "actor_warmup_steps": 0}
     if preset == "paper":
         config = RLConfig(method=method, preset=preset)
         if method == "rlpd":
-            config = dataclasses.replace(config, actor_hidden=(256,) * 4, critic_hidden=(256, 256), **rlpd)
+            config = dataclasses.replace(config, actor_hidden=(256,) * 4, **rlpd)
         return config
     if preset == "cpu":
         config = RLConfig(method=method, preset=preset, num_worlds=8, env_steps=8_000, utd=16, batch_size=256,
-                          critic_hidden=(256, 256), actor_hidden=(256,), replay="features", noise_steps=4_000,
+                          replay="features", noise_steps=4_000, offset_penalty=0.4 if method == "vital" else 0.0,
                           log_every=10, checkpoint_every=100)
         if method == "rlpd":
             config = dataclasses.replace(config, actor_hidden=(256,) * 4, **rlpd)

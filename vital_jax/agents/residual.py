@@ -123,13 +123,16 @@ def _critic_step(config: RLConfig, state: RLState, batch: dict, std: jax.Array):
 
 
 def _actor_step(config: RLConfig, state: RLState, batch: dict):
-    """One actor update: maximise the ensemble's mean Q of the actor's offset, with an L2 penalty."""
+    """One actor update: maximise the critics' Q of the actor's offset (their minimum or mean, `actor_q`), less
+    `offset_penalty` times mean|Q| times the squared offset, with an L2 weight penalty."""
 
     def loss_fn(params):
         offset = policy_offset(config, params, batch["features"], batch["base"])
-        q = _q(config, state.critic, batch["features"], batch["base"], offset).mean(0)
+        qs = _q(config, state.critic, batch["features"], batch["base"], offset)
+        q = qs.min(0) if config.actor_q == "min" else qs.mean(0)
         l2 = sum(jnp.sum(jnp.square(w)) for w in jax.tree.leaves(params))
-        return -q.mean() + config.actor_l2 * l2, q.mean()
+        penalty = config.offset_penalty * jax.lax.stop_gradient(jnp.abs(q).mean()) * jnp.mean(jnp.square(offset))
+        return -q.mean() + penalty + config.actor_l2 * l2, q.mean()
 
     (loss, q), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.actor)
     updates, actor_opt = _actor_optimizer(config).update(grads, state.actor_opt, state.actor)
