@@ -68,6 +68,14 @@ def mesh() -> Mesh:
     return jax.make_mesh((jax.device_count(),), (DATA,), axis_types=(jax.sharding.AxisType.Auto,))
 
 
+def local_device() -> jax.Device:
+    """This process's first device: where a process puts the arrays it builds for itself, such as an MJX model
+    (`mjx.put_model`, `mjx.make_data`: their default is the first of every process's devices, `jax.devices()[0]`
+    or the first CUDA or CPU one for Warp, which belongs to the first process; another process cannot compile
+    a program that closes over an array there). On one process, the default device."""
+    return jax.local_devices()[0]
+
+
 def replicated() -> NamedSharding:
     return NamedSharding(mesh(), P())
 

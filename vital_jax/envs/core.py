@@ -29,7 +29,7 @@ from mujoco.mjx.warp import render_context as mjx_render_context
 
 import warp as wp
 
-from vital_jax import spaces
+from vital_jax import parallel, spaces
 from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
@@ -193,7 +193,10 @@ class VisuotactileEnv:
                 yaw_qadr=int(self._hand_qadr[3]),
                 controller=lambda target, measured, delta: move_target(
                     target, measured, delta, self._lead, self._target_low, self._target_high, np))
-        self.mjx_model = mjx.put_model(m, impl="warp" if self.impl == "native" else self.impl)
+        # MJX's arrays on this process's own device: its default is the first process's, and the programs close
+        # over the model (parallel.local_device).
+        self._device = parallel.local_device()
+        self.mjx_model = mjx.put_model(m, self._device, impl="warp" if self.impl == "native" else self.impl)
         if self.impl != "jax":
             # The solver runs a fixed, small iteration budget on purpose (speed): do not print when it is used up.
             self.mjx_model = self.mjx_model.tree_replace(
@@ -218,7 +221,7 @@ class VisuotactileEnv:
             warp_rc = self._renderer.contexts[0]
         else:
             # The renderer runs on Warp only: pure JAX needs a Warp model of its own.
-            self._render_model = mjx.put_model(m, impl="warp") if self.impl == "jax" else self.mjx_model
+            self._render_model = mjx.put_model(m, self._device, impl="warp") if self.impl == "jax" else self.mjx_model
             self._render_context = mjx.create_render_context(mjm=m, nworld=num_worlds, **self.render_options)
             warp_rc = mjx_render_context.get(self._render_context.pytree())
         self._pixel_adr = {name: {kind: int(getattr(warp_rc, f"{kind}_adr").numpy()[active.index(name)])
@@ -371,9 +374,10 @@ class VisuotactileEnv:
         elif self.impl == "warp":
             contacts = self.config.naconmax_per_world or 12 * self.mj_model.npair
             njmax = self.config.njmax or 4 * contacts + 2 * self.mj_model.njnt + 8 * self.mj_model.neq
-            data = mjx.make_data(self.mj_model, impl="warp", naconmax=contacts * self.num_worlds, njmax=njmax)
+            data = mjx.make_data(self.mj_model, self._device, impl="warp", naconmax=contacts * self.num_worlds,
+                                 njmax=njmax)
         else:
-            data = mjx.make_data(self.mj_model, impl="jax")
+            data = mjx.make_data(self.mj_model, self._device, impl="jax")
         ctrl = jnp.zeros(self.mj_model.nu).at[:4].set(self._joint_targets(ee_target))
         ctrl = ctrl.at[4].set(self._finger_start)
         return data.replace(qpos=qpos, ctrl=ctrl)
@@ -486,7 +490,7 @@ class VisuotactileEnv:
                   "site_xmat")
 
         def one(world):
-            warp = mjx.make_data(self.mj_model, impl="warp", naconmax=self.num_worlds, njmax=1)
+            warp = mjx.make_data(self.mj_model, self._device, impl="warp", naconmax=self.num_worlds, njmax=1)
             warp = warp.replace(**{f: getattr(world, f) for f in fields})
             return warp.tree_replace({f"_impl.{k}": v for k, v in lights.items()})
 
