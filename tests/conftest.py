@@ -7,7 +7,11 @@ import dataclasses
 import functools
 import os
 import shutil
+import socket
+import subprocess
 import tempfile
+import time
+from pathlib import Path
 
 import jax
 import pytest
@@ -33,6 +37,39 @@ def host_devices_env(devices: int = 4, **variables: str) -> dict[str, str]:
     """The environment of a subprocess whose CPU is split into `devices` host devices (XLA's
     --xla_force_host_platform_device_count): a mesh of several devices on this machine; `variables` added."""
     return {**os.environ, **variables, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+
+
+def run_processes(command: list[str], logs: Path, processes: int = 2, devices: int = 2,
+                  timeout: float = 400.0) -> list[str]:
+    """Runs `command` as the `processes` processes of one multi-process run on this machine, each on `devices`
+    forced host devices (one mesh of processes x devices; collectives over gloo, the coordinator on a free
+    local port). They join it as a user's would, through JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and
+    JAX_PROCESS_ID (`parallel.initialize`). Returns each process's stderr (kept in logs/process{i}.log). Fails
+    the test, after ending the others, as soon as one exits with an error (the others would wait for it), or
+    after `timeout` seconds (a process that raised waits for the others at JAX's shutdown barrier)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    logs.mkdir(parents=True, exist_ok=True)
+    paths = [logs / f"process{i}.log" for i in range(processes)]
+    running = []
+    for i, path in enumerate(paths):
+        with path.open("w") as stderr:  # a file, not a pipe: nothing blocks on a full pipe while the others run
+            running.append(subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, env=host_devices_env(
+                devices, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES=str(processes),
+                JAX_PROCESS_ID=str(i))))
+    deadline = time.monotonic() + timeout
+    try:
+        while (any(p.poll() is None for p in running) and not any(p.poll() for p in running)
+               and time.monotonic() < deadline):
+            time.sleep(0.2)
+    finally:  # killed at the deadline, or when another failed (one killed reads -9)
+        for p in running:
+            p.kill()
+            p.wait()
+    errors = [path.read_text() for path in paths]
+    assert [p.returncode for p in running] == [0] * processes, errors
+    return errors
 
 
 TEST_IMAGE = 32

@@ -7,7 +7,6 @@ import functools
 import json
 import re
 import shutil
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +15,7 @@ import jax
 import numpy as np
 import pytest
 
-from conftest import host_devices_env
+from conftest import run_processes
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
@@ -202,8 +201,8 @@ def test_a_sigkilled_training_process_resumes_to_the_same_parameters(data_dir, t
     assert all(jax.tree.leaves(jax.tree.map(np.array_equal, params, whole)))
 
 
-# One process of a multi-process BC run: joins the run (`parallel.initialize`, as the training scripts'
-# --coordinator flags do), trains, and saves the parameters it ends with.
+# One process of a multi-process BC run (`conftest.run_processes`): joins the run (`parallel.initialize`, from
+# the JAX_* variables), trains, and saves the parameters it ends with.
 PROCESS = """
 import logging, sys
 sys.path.insert(0, sys.argv.pop(1))  # this checkout's vital_jax
@@ -212,13 +211,13 @@ import jax, numpy as np
 from vital_jax import config as config_io, parallel
 from vital_jax.agents import bc
 from vital_jax.train import train_bc
-coordinator, process, data, out, overrides = sys.argv[1], int(sys.argv[2]), sys.argv[3], Path(sys.argv[4]), sys.argv[5:]
-parallel.initialize(coordinator, 2, process)
+data, out, overrides = sys.argv[1], Path(sys.argv[2]), sys.argv[3:]
+parallel.initialize()
 logging.basicConfig(level=logging.INFO if parallel.is_main() else logging.WARNING, force=True)
 assert (jax.process_count(), jax.local_device_count(), jax.device_count()) == (2, 2, 4)
 config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
 state = train_bc(config, "pick", Path(data), out, eval_settings=())
-np.savez(out.parent / f"process{process}.npz", *[np.asarray(x) for x in jax.tree.leaves(state.params)])
+np.savez(out.parent / f"process{jax.process_index()}.npz", *[np.asarray(x) for x in jax.tree.leaves(state.params)])
 """
 
 
@@ -231,19 +230,8 @@ def test_bc_on_two_processes_of_two_devices_equals_one_device(data_dir, tmp_path
     overrides = TINY_OVERRIDES + ["iterations=6", "log_every=1", "checkpoint_every=3"]
     config = config_io.override(bc.bc_preset("cpu", "visk", 5), overrides)
     assert config == tiny("visk")  # the suite's compiled step
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    command = [sys.executable, "-c", PROCESS, str(chaos.ROOT), f"127.0.0.1:{port}"]
-    processes = [subprocess.Popen(command + [str(i), str(data_dir), str(tmp_path / "four"), *overrides],
-                                  env=host_devices_env(2),
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(2)]
-    try:
-        errors = [p.communicate(timeout=400)[1] for p in processes]
-    finally:  # one that failed leaves the other waiting for it
-        for p in processes:
-            p.kill()
-    assert [p.returncode for p in processes] == [0, 0], errors
+    errors = run_processes([sys.executable, "-c", PROCESS, str(chaos.ROOT), str(data_dir), str(tmp_path / "four"),
+                            *overrides], tmp_path / "logs")
     assert "batch split over 4 devices" in errors[0] and "batch split" not in errors[1]
     reference = train_bc(config, "pick", data_dir, tmp_path / "one", eval_settings=())
     four, one = _losses(tmp_path / "four"), _losses(tmp_path / "one")
