@@ -49,20 +49,31 @@ TINY_RL = ["num_worlds=4", "warmup_steps=2", "actor_warmup_steps=4", "critic_hid
 RUN_RL = ["env_steps=80", "checkpoint_every=4"]
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """A tree root/{data, bc, rl}: a tiny ViSk run on synthetic pick data, and a ViTaL run on it by a real
-    train_rl.py process, SIGKILLed as soon as its checkpoint at iteration 8 of 20 was written, then resumed."""
-    root = tmp_path_factory.mktemp("runs") / "tree"
-    writer = DatasetWriter(root / "data", {**synthetic_metadata(), "control_hz": 6.0})
+def bc_tree(root: Path, **metadata) -> None:
+    """root/{data, bc}: two synthetic pick episodes at 6 Hz (`metadata` added to the dataset's) and a tiny
+    ViSk run on them (the BC step the whole module shares)."""
+    writer = DatasetWriter(root / "data", {**synthetic_metadata(), "control_hz": 6.0, **metadata})
     rng = np.random.default_rng(1)
     for length in (9, 6):
         writer.add(synthetic_episode(rng, length))
     writer.close()
     train_bc(tiny_bc("visk", 5, SIZE), "pick", root / "data", root / "bc", eval_settings=())
+
+
+def train_rl_command(bc_dir: Path, out: Path, overrides: list[str]) -> list[str]:
+    """The train_rl.py command of a ViTaL run of pick on the BC run at bc_dir."""
+    return [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method", "vital",
+            "--bc", str(bc_dir), "--out", str(out), "--set", *overrides]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A tree root/{data, bc, rl}: a tiny ViSk run on synthetic pick data, and a ViTaL run on it by a real
+    train_rl.py process, SIGKILLed as soon as its checkpoint at iteration 8 of 20 was written, then resumed."""
+    root = tmp_path_factory.mktemp("runs") / "tree"
+    bc_tree(root)
     overrides = TINY_RL + RUN_RL
-    command = [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method",
-               "vital", "--bc", str(root / "bc"), "--out", str(root / "rl"), "--set", *overrides]
+    command = train_rl_command(root / "bc", root / "rl", overrides)
     rl_dir = root / "rl"
     assert chaos.run_killed(command, root.parent / "train_rl.log", lambda: 8 in chaos.checkpoint_steps(rl_dir), 0.0)
     killed, seam = chaos.logged_steps(rl_dir, "iteration"), chaos.checkpoint_steps(rl_dir)[-1]
@@ -157,31 +168,39 @@ def test_rl_on_four_host_devices_equals_one_and_restores_on_one(runs, tmp_path):
     gradients all-reduced) against the same run on this process's one device, whose compiled iteration the
     runs fixture already built. The 4-device checkpoint restores here, on one device: its replay holds the
     same trajectories and its learner the same networks."""
-    command = [sys.executable, str(Path(chaos.__file__).with_name("train_rl.py")), "--task", "pick", "--method",
-               "vital", "--bc", str(runs.root / "bc"), "--out", str(tmp_path / "four"), "--set", *TINY_RL, *RUN_RL]
+    command = train_rl_command(runs.root / "bc", tmp_path / "four", TINY_RL + RUN_RL)
     done = subprocess.run(command, env=host_devices_env(4, JAX_LOG_COMPILES="1"), capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "split over 4 devices" in done.stderr
     assert done.stderr.count("Compiling jit(iteration)") == 1  # the placements hold from one iteration to the next
     compiled = online.iteration._cache_size()
-    rl_state, replay = train_rl(runs.rl_config, "pick", runs.root / "bc", tmp_path / "one")
+    learner = train_rl(runs.rl_config, "pick", runs.root / "bc", tmp_path / "one")
     assert online.iteration._cache_size() == compiled  # the fixture's executable, reused
-    records = [[json.loads(line) for line in (tmp_path / d / "metrics.jsonl").read_text().splitlines()]
-               for d in ("four", "one")]
-    assert [r["iteration"] for r in records[0]] == [r["iteration"] for r in records[1]] == list(range(1, 21))
+    check_same_run(tmp_path / "four", tmp_path / "one", learner, 20)
+
+
+def check_same_run(run_dir: Path, reference_dir: Path, learner, iterations: int) -> None:
+    """The RL run at run_dir (on a mesh of several devices) is the run at reference_dir, which ended with
+    `learner` (on this process's one device): the same metrics, iteration by iteration, and its last
+    checkpoint restores here, on one device, to the same trajectories in the replay and the same networks."""
+    records = [[json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
+               for d in (run_dir, reference_dir)]
+    assert [r["iteration"] for r in records[0]] == [r["iteration"] for r in records[1]] == list(
+        range(1, iterations + 1))
     for key in ("mean_reward", "critic_loss", "actor_loss", "q"):
         np.testing.assert_allclose([r[key] for r in records[0]], [r[key] for r in records[1]], rtol=1e-4, atol=1e-6,
                                    err_msg=key)
-    checkpointer = Checkpointer(tmp_path / "four")
-    four_state, four_replay = checkpointer.restore({"learner": (rl_state, replay)})["learner"]
+    rl_state, replay = learner
+    checkpointer = Checkpointer(run_dir)
+    restored_state, restored_replay = checkpointer.restore({"learner": learner})["learner"]
     checkpointer.close()
-    assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves((four_state, four_replay)))
-    assert int(four_replay.size) == int(replay.size) == 20
-    for key in ("reward", "done", "base", "offset"):  # the trajectories of the 4 worlds, step by step
-        np.testing.assert_allclose(four_replay.data[key], replay.data[key], rtol=1e-5, atol=1e-6, err_msg=key)
+    assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves((restored_state, restored_replay)))
+    assert int(restored_replay.size) == int(replay.size) == iterations
+    for key in ("reward", "done", "base", "offset"):  # the trajectories of the worlds, step by step
+        np.testing.assert_allclose(restored_replay.data[key], replay.data[key], rtol=1e-5, atol=1e-6, err_msg=key)
     # The stored features: the BC encoder on each device's worlds (its convolutions summed in another order).
-    np.testing.assert_allclose(four_replay.data["obs"], replay.data["obs"], rtol=1e-3, atol=1e-4)
-    for a, b in zip(jax.tree.leaves(four_state), jax.tree.leaves(rl_state)):
+    np.testing.assert_allclose(restored_replay.data["obs"], replay.data["obs"], rtol=1e-3, atol=1e-4)
+    for a, b in zip(jax.tree.leaves(restored_state), jax.tree.leaves(rl_state)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
