@@ -39,14 +39,15 @@ def host_devices_env(devices: int = 4, **variables: str) -> dict[str, str]:
     return {**os.environ, **variables, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
 
 
-def run_processes(command: list[str], logs: Path, processes: int = 2, devices: int = 2,
-                  timeout: float = 400.0) -> list[str]:
+def run_processes(command: list[str], logs: Path, processes: int = 2, devices: int = 2, timeout: float = 400.0,
+                  **variables: str) -> list[str]:
     """Runs `command` as the `processes` processes of one multi-process run on this machine, each on `devices`
     forced host devices (one mesh of processes x devices; collectives over gloo, the coordinator on a free
     local port). They join it as a user's would, through JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and
-    JAX_PROCESS_ID (`parallel.initialize`). Returns each process's stderr (kept in logs/process{i}.log). Fails
-    the test, after ending the others, as soon as one exits with an error (the others would wait for it), or
-    after `timeout` seconds (a process that raised waits for the others at JAX's shutdown barrier)."""
+    JAX_PROCESS_ID (`parallel.initialize`), with `variables` added to their environment. Returns each
+    process's stderr (kept in logs/process{i}.log). Fails the test, after ending the others, as soon as one
+    exits with an error (the others would wait for it), or after `timeout` seconds (a process that raised
+    waits for the others at JAX's shutdown barrier)."""
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -56,7 +57,7 @@ def run_processes(command: list[str], logs: Path, processes: int = 2, devices: i
     for i, path in enumerate(paths):
         with path.open("w") as stderr:  # a file, not a pipe: nothing blocks on a full pipe while the others run
             running.append(subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, env=host_devices_env(
-                devices, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES=str(processes),
+                devices, **variables, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES=str(processes),
                 JAX_PROCESS_ID=str(i))))
     deadline = time.monotonic() + timeout
     try:

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import EXPERT_HZ, host_devices_env
+from conftest import EXPERT_HZ, host_devices_env, run_processes
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
@@ -24,6 +24,7 @@ from vital_jax.data import DatasetWriter, load_dataset
 from vital_jax.data.sim import episode_from_rollout, sim_metadata
 from vital_jax.deploy import Policy
 from vital_jax.deploy.export import export_run
+from vital_jax.envs import env_preset
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy
 from vital_jax.runs import Checkpointer
@@ -202,6 +203,28 @@ def check_same_run(run_dir: Path, reference_dir: Path, learner, iterations: int)
     np.testing.assert_allclose(restored_replay.data["obs"], replay.data["obs"], rtol=1e-3, atol=1e-4)
     for a, b in zip(jax.tree.leaves(restored_state), jax.tree.leaves(rl_state)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_rl_on_two_processes_of_two_devices_equals_one_device(tmp_path):
+    """The online loop across hosts: train_rl.py as two CPU processes of 2 forced host devices each (a mesh of
+    4, collectives over gloo: one world a device, each process stepping its own two, the replay split by
+    world, each learner batch split 4 ways) against the same run on this process's one device. On MJX-Warp,
+    the backend of the paper preset and of accelerators, whose model the compiled programs close over: built
+    on MJX's default device, the first process's, it stopped the second in its first compile. Only the first
+    process wrote the run (its metrics once, one TensorBoard file, the logs) and Orbax each checkpoint once."""
+    bc_tree(tmp_path, env=config_io.to_dict(dataclasses.replace(env_preset("cpu"), impl="warp")))
+    overrides = TINY_RL + ["env_steps=12", "checkpoint_every=2"]  # 3 iterations of 4 worlds
+    errors = run_processes(train_rl_command(tmp_path / "bc", tmp_path / "two", overrides), tmp_path / "logs",
+                           JAX_LOG_COMPILES="1")
+    assert "split over 4 devices" in errors[0] and "wrote" in errors[0]
+    assert "split over" not in errors[1] and "wrote" not in errors[1]  # warnings only from the second
+    assert [e.count("Compiling jit(iteration)") for e in errors] == [1, 1]
+    rl_config = config_io.override(residual.rl_preset("cpu", "vital"), overrides)
+    learner = train_rl(rl_config, "pick", tmp_path / "bc", tmp_path / "one")
+    assert json.loads((tmp_path / "two" / "config.json").read_text())["env"]["impl"] == "warp"
+    check_same_run(tmp_path / "two", tmp_path / "one", learner, 3)  # each iteration's metrics written once
+    assert sorted(p.name for p in (tmp_path / "two" / "checkpoints").iterdir()) == ["2", "3"]
+    assert len(list((tmp_path / "two" / "tensorboard").iterdir())) == 1
 
 
 def test_a_moved_tree_of_runs_evaluates_and_exports(runs, tmp_path):
