@@ -110,13 +110,18 @@ def test_loss_counts_only_the_real_steps_of_each_chunk(data_dir):
                              batch["relevance"], jax.random.PRNGKey(4))
     target = state.normaliser.actions(batch["actions"])
     key = jax.random.PRNGKey(5)
-    loss = float(bc.loss_fn(config, state.params, inputs, target, batch["chunk_valid"], key))
-    predicted = np.asarray(bc.BCPolicy(config.model).apply(state.params, **inputs, deterministic=False,
-                                                           rngs={"dropout": key}))[:, -1]
-    error = np.square(predicted - np.asarray(target))[valid]
-    assert loss == pytest.approx(float(error.mean()), rel=1e-5)
     scrambled = np.where(valid[..., None], np.asarray(target), 1e3)
-    assert float(bc.loss_fn(config, state.params, inputs, scrambled, batch["chunk_valid"], key)) == pytest.approx(loss)
+
+    @jax.jit  # one compiled program: op by op, the network's apply alone took half a minute
+    def losses_and_prediction(params):
+        loss = functools.partial(bc.loss_fn, config, params, inputs)
+        predicted = bc.BCPolicy(config.model).apply(params, **inputs, deterministic=False, rngs={"dropout": key})
+        return loss(target, batch["chunk_valid"], key), loss(scrambled, batch["chunk_valid"], key), predicted
+
+    loss, scrambled_loss, predicted = jax.device_get(losses_and_prediction(state.params))
+    error = np.square(predicted[:, -1] - np.asarray(target))[valid]
+    assert float(loss) == pytest.approx(float(error.mean()), rel=1e-5)
+    assert float(scrambled_loss) == pytest.approx(float(loss), rel=1e-6)  # padding targets do not count
 
 
 def test_update_changes_params_and_is_deterministic(data_dir):
