@@ -31,12 +31,17 @@ def summary(script: Path) -> str:
     return doc.strip().splitlines()[0] if doc else ""
 
 
+def _beside(script: Path) -> None:
+    """Puts the scripts' directory on sys.path: they import `common` beside them."""
+    if str(script.parent) not in sys.path:
+        sys.path.insert(0, str(script.parent))
+
+
 def parser(name: str) -> argparse.ArgumentParser:
     """The argument parser of command `name` (its script's `build_parser()`), built without running the script.
     Building it imports no JAX: every script parses its arguments before it loads what does the work."""
     script = commands()[name]
-    if str(script.parent) not in sys.path:
-        sys.path.insert(0, str(script.parent))  # the scripts import `common` beside them
+    _beside(script)
     spec = importlib.util.spec_from_file_location(f"vital_jax_command_{script.stem}", script)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # dataclasses look their module up while the script runs
@@ -62,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"vital: unknown command {name!r}\n\n{usage()}")
     script = known[name]
     sys.argv = [f"vital {name}", *rest]
-    sys.path.insert(0, str(script.parent))  # the scripts import `common` beside them
+    _beside(script)
     runpy.run_path(str(script), run_name="__main__")
 
 
