@@ -41,14 +41,16 @@ def test_reset_and_step_under_jit_and_vmap(task):
     assert np.all(np.asarray(state.info["steps"]) == 2) and np.all(ee[:, 2] > 0.1)
     seg = np.asarray(state.obs["wrist_seg"])
     assert all(len(np.unique(seg[w])) >= 3 for w in range(WORLDS))  # the gripper, its tool or target, background
-    shift, turn = env.task.target_jitter
-    if shift > 0:  # the faceplate's pose within its housing: inside the jitter's box, and not the same twice
+    *shift, turn = env.task.target_jitter
+    if max(shift) > 0:  # the target's pose within its fixtures: inside the jitter's box, not the same twice
         m = env.mj_model
         plate = np.asarray(state.data.xpos[:, m.body(env.task.target_body).id])
         housing = np.asarray(state.data.xpos[:, m.body(fixture_bodies(m, env.task.target_body)[0]).id])
-        yaw = np.asarray(state.obs["privileged"]["goal_yaw"])
-        assert np.all(np.abs(plate - housing)[:, :2] <= shift + 1e-6) and np.all(np.abs(yaw) <= turn + 1e-6)
-        assert np.linalg.norm(plate[0] - plate[1]) > 1e-5 and abs(yaw[0] - yaw[1]) > 1e-5
+        assert np.all(np.abs(plate - housing)[:, :2] <= np.array(shift) + 1e-6)
+        assert np.linalg.norm(plate[0] - plate[1]) > 1e-5
+        if turn > 0:
+            yaw = np.asarray(state.obs["privileged"]["goal_yaw"])
+            assert np.all(np.abs(yaw) <= turn + 1e-6) and abs(yaw[0] - yaw[1]) > 1e-5
 
 
 def _rectangles(model, body: str, top: float) -> np.ndarray:
@@ -82,10 +84,10 @@ def test_faceplate_edges_hidden_at_every_jitter(task):
     def corners(box):
         return np.array([[x, y] for x in box[:2] for y in box[2:]])
 
-    shift, turn = spec.target_jitter
-    assert shift >= 7 * spec.clearance
-    for dx in (-shift, shift):
-        for dy in (-shift, shift):
+    sx, sy, turn = spec.target_jitter
+    assert min(sx, sy) >= 7 * spec.clearance
+    for dx in (-sx, sx):
+        for dy in (-sy, sy):
             for yaw in (-turn, turn):
                 rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
                 placed = corners(plate_box) @ rot.T + [dx, dy]  # faceplate corners, housing frame
@@ -93,6 +95,33 @@ def test_faceplate_edges_hidden_at_every_jitter(task):
                 window_in_plate = (corners(window) - [dx, dy]) @ rot  # window corners, faceplate frame
                 assert np.all(np.abs(window_in_plate[:, 0]) < plate_box[1])
                 assert np.all(np.abs(window_in_plate[:, 1]) < plate_box[3])
+
+
+def test_card_slot_module_edges_hidden_at_every_jitter():
+    """The reader's slot module (the target body) and its case's frames are level; at either end of the
+    jitter across the slot the module's walls still run under the frames (no gap shows where the module
+    is), stay inside the case's outline, and the slot itself stays in the frames' window; along the slot
+    the module is flush with the case (no jitter there). Checked on the boxes of the MJCF."""
+    spec = make_task("card")
+    model = build_model(spec.world)
+    (case,) = fixture_bodies(model, spec.target_body)
+    walls = [g for g in range(model.ngeom) if model.geom_bodyid[g] == model.body(spec.target_body).id
+             and model.geom_contype[g]]
+    top = max(model.geom_pos[g][2] + model.geom_size[g][2] for g in walls)
+    module, frame = _rectangles(model, spec.target_body, top), _rectangles(model, case, top)
+    assert len(module) == len(walls) == 2 and len(frame) == 2
+    sx, sy, turn = spec.target_jitter
+    assert sx == 0 and turn == 0 and sy >= 7 * (spec.slot_half_width - spec.half_thickness)
+    np.testing.assert_allclose(module[:, :2], frame[:, :2])  # flush along the slot, both ends open
+    window = frame[:, 2:].min(axis=1)[frame[:, 2] > 0].min()  # the +y frame's inner edge
+    assert window == pytest.approx(-frame[:, 3][frame[:, 3] < 0].max())  # symmetric
+    outline = frame[:, 3].max()
+    slot_edge = module[:, 2][module[:, 2] > 0].min()
+    assert slot_edge == pytest.approx(spec.slot_half_width)
+    for dy in (-sy, sy):
+        assert module[:, 3].max() + dy < outline and module[:, 2].min() + dy > -outline
+        assert module[:, 3].max() + dy > window and module[:, 2].min() + dy < -window  # under the frames
+        assert slot_edge + abs(dy) < window  # the slot never under a frame
 
 
 def _placed(env, tool_point_offset, yaw=0.0, skin=None):
@@ -192,28 +221,60 @@ def test_pick_must_be_held_lifted(envs):
     assert _scored(env, [d[0.03]] + [d[0.051]] * n) == [False] * n + [True]  # lifted and held, not flicked up
 
 
-def test_card_swipe_success_and_failures(envs):
+def test_card_reads_only_pressed_on_the_head(envs):
+    """One state of the read: the stripe over the head, in the read zone, facing it, moving at a speed the
+    reader accepts — and against the head's wall (a gap of at most read_gap), which a card in the middle
+    of the slot (0.37 mm off the wall) or against the other wall is not."""
     env = envs["card"]
     task = env.task
-    # Offsets from the goal (head x + half the card + 5 mm, mid read zone): the stripe's centre 0.5 mm past
-    # head + half the card, i.e. the card's trailing end has just passed the head.
-    passing = (-0.0045, 0.0, 0.0)
     speed = np.array([0.04, 0.0, 0.0])
+    on_wall = task.slot_half_width - task.half_thickness  # the card's mid-plane off the centre line, touching
 
-    def at(offset, vel, yaw=0.0):
+    def at(offset, vel=speed, yaw=0.0):
         return _holds(env, _placed(env, offset, yaw), vel)
 
-    assert task.hold_steps(env.ctrl_dt) == 1  # the swipe is an event
-    assert at(passing, speed)
-    assert not at(passing, np.array([0.005, 0.0, 0.0]))  # too slow for the reader
-    assert not at(passing, np.array([0.1, 0.0, 0.0]))  # too fast
-    assert not at((passing[0], 0.0, 0.0075), speed)  # 7.5 mm higher: above the read zone
-    assert not at((passing[0], 0.0012, 0.0), speed)  # outside the slot's width
-    assert not at((passing[0] - 0.01, 0.0, 0.0), speed)  # the card's end has not passed the head yet
-    assert not at((passing[0] + 0.03, 0.0, 0.0), speed)  # passed long ago (the crossing counts once)
-    assert task.speed_window[0] < speed[0] < task.speed_window[1]
-    assert not at(passing, speed, yaw=np.pi)  # turned round: the same swipe with the stripe away from the head
-    assert at(passing, speed, yaw=0.05)  # the start's largest yaw still reads
+    over = -0.03  # the stripe's centre 3 cm short of the goal: the head under the stripe's trailing half
+    assert task.read_gap < on_wall
+    assert at((over, on_wall, 0.0))
+    assert at((over, on_wall - 0.9 * task.read_gap, 0.0))  # a gap just inside read_gap
+    assert not at((over, on_wall - 1.1 * task.read_gap, 0.0))
+    assert not at((over, 0.0, 0.0))  # centred in the slot: 0.37 mm from the head
+    assert not at((over, -on_wall, 0.0))  # on the other wall
+    assert float(task.head_gap(env.mj_model, _placed(env, (over, on_wall, 0.0)))) == pytest.approx(0.0, abs=1e-7)
+    assert not at((over, on_wall, 0.0), np.array([0.005, 0.0, 0.0]))  # too slow for the reader
+    assert not at((over, on_wall, 0.0), np.array([0.1, 0.0, 0.0]))  # too fast
+    assert not at((over, on_wall, 0.0075))  # 7.5 mm higher: above the read zone
+    assert not at((-0.005 - 2 * task.half_length - 0.001, on_wall, 0.0))  # the stripe not yet at the head
+    assert not at((over, on_wall, 0.0), yaw=np.pi)  # turned round: the stripe away from the head
+    assert at((over, on_wall, 0.0), yaw=0.003)  # a yaw the slot's play allows
+    # Yawed 5 mrad about the stripe's centre, 17.8 mm from the head: 0.09 mm off (or into) the wall there.
+    lever = task.half_length + 0.005 + over
+    for yaw in (-0.005, 0.005):
+        gap = float(task.head_gap(env.mj_model, _placed(env, (over, on_wall, 0.0), yaw=yaw)))
+        assert abs(gap) == pytest.approx(0.005 * lever, rel=0.02)
+
+
+def test_card_swipe_succeeds_when_the_read_lasts_to_the_stripes_end(envs):
+    """Through the env's scoring, one state a control step at 4 cm/s: success in the step the card's
+    trailing end passes the head after a read of at least hold_seconds, pressed throughout; not for a
+    card centred in the slot, nor when it leaves the wall for one step near the end, nor before its end passes."""
+    env = envs["card"]
+    task = env.task
+    on_wall = task.slot_half_width - task.half_thickness
+    n = task.hold_steps(env.ctrl_dt)
+    assert (n - 1) * env.ctrl_dt >= task.hold_seconds == pytest.approx(2 * task.half_length / task.speed_window[1])
+    step = 0.04 * env.ctrl_dt
+    passing = -0.0045  # 0.5 mm past head + half the card
+    xs = passing - step * np.arange(n + 2)[::-1]
+
+    def swipe(ys):
+        return _scored(env, [_placed(env, (x, y, 0.0)) for x, y in zip(xs, ys)])
+
+    pressed = [on_wall] * len(xs)
+    assert swipe(pressed) == [False] * (len(xs) - 1) + [True]
+    assert not any(swipe([0.0] * len(xs)))  # centred: never reads
+    assert not any(swipe(pressed[:-3] + [0.0] + pressed[-2:]))  # off the wall for a step in the last 1.3 s
+    assert not any(_scored(env, [_placed(env, (x - 0.01, on_wall, 0.0)) for x in xs]))  # the end not yet past
 
 
 def test_card_stripe_faces_the_head_at_yaw_zero(envs):

@@ -391,8 +391,8 @@ class VisuotactileEnv:
         for fixture in self._fixtures:
             mocap_pos = mocap_pos.at[m.body_mocapid[m.body(fixture).id]].set(target)
         if self.task.world.target_mocap:
-            shift, turn = self.task.target_jitter
-            offset = jax.random.uniform(k_shift, (2,), minval=-shift, maxval=shift)
+            *shift, turn = self.task.target_jitter
+            offset = jax.random.uniform(k_shift, (2,), minval=-jnp.array(shift), maxval=jnp.array(shift))
             yaw = jax.random.uniform(k_turn, (), minval=-turn, maxval=turn)
             target_id = m.body_mocapid[m.body(self._target_body).id]
             mocap_pos = mocap_pos.at[target_id].set(target.at[:2].add(offset))
@@ -433,10 +433,12 @@ class VisuotactileEnv:
         tool_vel = (privileged["tool_pos"] - state.info["tool_pos"]) / self.ctrl_dt
         privileged = {**privileged, "tool_vel": tool_vel}
         # Success: the task's condition (seated, swiped, lifted) has held at the end of hold_steps control steps
-        # in a row, i.e. for at least the task's hold_seconds; info["held_steps"] counts the run.
+        # in a row, i.e. for at least the task's hold_seconds, and completes the task there (the card's read ends
+        # as its trailing end passes the head); info["held_steps"] counts the run.
         holds = self.task.holds(self.mj_model, data, privileged, self.ctrl_dt)
         held_steps = jnp.where(holds, state.info["held_steps"] + 1, 0).astype(jnp.int32)
-        success = held_steps >= self.task.hold_steps(self.ctrl_dt)
+        success = ((held_steps >= self.task.hold_steps(self.ctrl_dt))
+                   & self.task.completes(self.mj_model, data, privileged, self.ctrl_dt))
         reward = spaces.reward_terms(privileged["tool_pos"], privileged["goal_pos"], success, c.success_bonus,
                                      c.dense_scale)
         reading = (raw - state.info["tactile_baseline"]).astype(jnp.float32)

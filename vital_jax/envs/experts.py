@@ -8,8 +8,8 @@ brief hesitations (a few steps of no motion, started at random). Experts are mea
 What an expert knows. Its own tool and hand (the tool point and the hand's pose, as an operator sees and
 feels them) and the skin's readings. Of the target, only a visual estimate: the true hole (or slot) plus an
 error drawn once per episode, `ExpertConfig.estimate_std` per axis (what the wrist camera tells of a hole
-in a faceplate that varies in its housing, before the tool covers it; `card_estimate_std` for the card
-reader's fixed slot). The last millimetres are found by touch: the
+in a faceplate that varies in its housing, before the tool covers it, or across a card reader's case of a
+slot module that varies in it). The last millimetres are found by touch: the
 insertion expert lands on the rim, presses gently by regulating what the skin reads, and searches in a
 spiral until the tool drops in — the industrial peg-in-hole strategy; the card expert finds the slot and
 its guiding wall by feel.
@@ -38,8 +38,9 @@ class ExpertConfig:
       feel (this is where the tactile signal comes from).
     hesitation_prob: probability per step of starting a hesitation of 3 to `hesitation_steps` steps.
     estimate_std: per-axis std (m) of the visual estimate of the hole's position, one draw an episode;
-      estimate_yaw_std: the same for its yaw (rad); card_estimate_std: for the card reader's slot, which sits
-      fixed in the reader (no faceplate to vary), seen to about what the camera resolves, 1.25 mm.
+      estimate_yaw_std: the same for its yaw (rad). The card expert uses estimate_std across the reader's
+      slot, whose module sits anywhere within +-3 mm across its case (card_reader.xml), and no error in the
+      slot's height or along it (both are fixed in the case the eye sees).
     press_uT: the strongest tactile channel the operator holds while searching on a rim (µT; 25 µT is about
       1 N at the tool's tip on the skin's calibration, 70 µT 3 N, tests/test_tactile.py). Light because
       the rim's friction twists the tool in the grasp, about the pad normal (assets/hand.xml): at 3 N the
@@ -68,7 +69,6 @@ class ExpertConfig:
     align_range: tuple[float, float] = (0.0003, 0.0015)
     estimate_std: float = 0.00175
     estimate_yaw_std: float = 0.01
-    card_estimate_std: float = 0.00125
     press_uT: float = 25.0
     wall_uT: float = 80.0
     seat_uT: float = 150.0
@@ -242,7 +242,7 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
     return act
 
 
-CARD_SEARCH_SPEED = 0.01  # m/s: the card's search across its slot
+CARD_SEARCH_SPEED = 0.02  # m/s: the card's search across its slot
 
 
 def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
@@ -267,7 +267,9 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     def act(obs, state: ExpertState):
         p = obs["privileged"]
         stripe, ee = p["tool_pos"], p["ee_pose"]
-        seen = p["goal_pos"] + config.card_estimate_std * state.estimate_error[:3]  # the slot (head y, read zone z)
+        # The slot's place across the case (y) is known to the eye's estimate; its height and the head's place
+        # along it are the case's, which the eye sees whole.
+        seen = p["goal_pos"].at[1].add(config.estimate_std * state.estimate_error[1])
         reading = jnp.max(jnp.abs(obs["tactile"]))
         touching = reading > feel
         target_z = seen[2]  # mid read zone
@@ -284,8 +286,7 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         search_y = state.anchor[1] + spiral_at(CARD_SEARCH_SPEED * elapsed, pitch)[1]
         y_cmd = jnp.select([phase <= 1, phase == 3, phase == 4],
                            [jnp.clip(0.7 * y_err, -step, step), jnp.clip(search_y - ee[1], -step, step), 0.0],
-                           jnp.clip(0.05 * step * (config.wall_uT - reading) / config.wall_uT, -0.05 * step,
-                                    0.05 * step))
+                           jnp.clip(0.05 * step * (config.wall_uT - reading) / config.wall_uT, 0.0, 0.05 * step))
         z_cmd = jnp.where(phase == 3, _press(step, reading, config.wall_uT), z_cmd)
         xyz = jnp.stack([x_cmd, y_cmd, z_cmd])
         dyaw = _turn(env, -ee[3])

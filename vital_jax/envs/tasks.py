@@ -50,8 +50,9 @@ class Task:
       gripper_start: the initial gripper command, 0 = open, 1 = closed on the held tool.
       grip_width: thickness of the held tool between the pads, m (0: none held).
       hold_seconds: success needs `holds` true without a break for at least this long, s (0: in one state).
-      target_jitter: (x-y half range m, yaw half range rad) of the target's pose within its fixtures (a
-        faceplate in its housing, world.py), uniform per reset; (0, 0): the target sits at its frame.
+      target_jitter: (x half range m, y half range m, yaw half range rad) of the target's pose within its
+        fixtures (a faceplate in its housing, a slot module in its case; world.py), uniform per reset;
+        zeros: the target sits at its frame.
     """
 
     name: str
@@ -66,7 +67,7 @@ class Task:
     gripper_start: float = 1.0
     grip_width: float = 0.0
     hold_seconds: float = 0.0
-    target_jitter: tuple[float, float] = (0.0, 0.0)
+    target_jitter: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def privileged(self, model: mujoco.MjModel, data, target_pos: jax.Array) -> dict[str, jax.Array]:
         """Returns tool_pos (3,), tool_quat (4,), goal_pos (3,), target_pos (3,): world frame, metres (and
@@ -78,8 +79,14 @@ class Task:
     def holds(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array], dt: float) -> jax.Array:
         """Returns a bool scalar: the success condition holds in this state (seated, swiped, lifted).
         privileged also holds `tool_vel`, the tool point's velocity (m/s) over the last control step of `dt`
-        seconds. Success is this holding for `hold_steps(dt)` control steps in a row (the env counts)."""
+        seconds. Success is this holding for `hold_steps(dt)` control steps in a row (the env counts), in a
+        state where `completes` is true."""
         raise NotImplementedError
+
+    def completes(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array], dt: float) -> jax.Array:
+        """Returns a bool scalar: a run of `holds` ending in this state finishes the task (the card's trailing
+        end passing the head ends its read); true for tasks whose condition only has to be held."""
+        return jnp.array(True)
 
     def hold_steps(self, dt: float) -> int:
         """Returns how many consecutive control states (`dt` s apart) must hold for a success: enough that
@@ -129,7 +136,7 @@ class Insertion(Task):
     seat_tolerance: float = 0.0003
     max_tilt: float = 0.1
     hold_seconds: float = 0.4
-    target_jitter: tuple[float, float] = (0.003, 0.05)
+    target_jitter: tuple[float, float, float] = (0.003, 0.003, 0.05)
 
     def _tips_and_bottoms(self, model, data) -> tuple[jax.Array, jax.Array]:
         """(n, 3) tip positions and (n, 3) bottom positions, world frame, m."""
@@ -161,28 +168,53 @@ class Insertion(Task):
 
 @dataclasses.dataclass(frozen=True)
 class CardSwipe(Task):
-    """Swipe a held card through a reader's slot.
+    """Swipe a held card through a reader's slot, its stripe pressed against the read head.
 
-    Holds (an event, so `hold_seconds` is 0): during one control step the card's trailing end passes the
-    read head (the card centre crosses head x + half the card length, so the whole stripe has passed), with
-    the stripe inside the read zone (`read_zone` above the slot floor, and within the slot's width), facing
-    the head, and the card moving along the slot at a speed inside `speed_window` (m/s): too slow or too fast
-    and the reader misses the stripe. Facing: the outward normal of the card's stripe face (card.xml: the
-    card's thin axis, on the stripe's side) and the direction from the slot's centre line to the head (the
-    head sits in one slot wall, card_reader.xml) have a cosine of at least `min_facing_cos`; a card turned
-    the other way round passes with its plain face on the head and reads nothing. The tool point is the
-    stripe's centre; its goal is that point just past the head at mid read zone.
+    Holds (the head reading the stripe, in one control step): the head is within the stripe's length at the
+    step's start or end, the stripe is inside the read zone (`read_zone` above the slot floor), it faces the
+    head and touches it (the gap between the stripe's face and the head's face, across the slot, at most
+    `read_gap`), and the card moves along the slot at a speed inside `speed_window` (m/s). Success: the read
+    has held without a break for `hold_seconds` and completes (`completes`) as the card's trailing end passes
+    the head (its centre crossing head x + half the card's length) in that step.
 
-    Why 0.9 (26 degrees): in the 1.5 mm slot the card lies within a degree of the walls, and the skin's tilt
-    (at most 0.12 rad) and the yaw keep a card facing the head above 0.98; a card facing away is near -1.
-    The threshold only has to tell the two apart.
+    Why pressed (0.2 mm): a magnetic head reads through a gap d with the spacing loss of Wallace's equation,
+    54.6 d / wavelength dB; the shortest wavelength on track 2 (75 bits per inch, two flux reversals a bit)
+    is 0.34 mm, so 0.2 mm costs 32 dB, about what a reader's gain still recovers, while a card centred in
+    the slot (a 0.37 mm gap) loses 59 dB: no read. 0.2 mm is also above the +-0.18 mm the card's contact
+    with the wall jitters by in the simulation under a light press (the thin box on the wall, at the 4.2 ms
+    step), so that the press, not the solver's chatter, decides. This head is fixed, flush in the slot's
+    +y wall (card_reader.xml), so the swipe must keep the card against that wall — what the skin feels and
+    the camera cannot see (the gap is a tenth of a pixel at 64 px) — and not too hard: a card pushed on
+    blindly wedges and stalls. Real readers often spring-load the head instead; a fixed head is the harder,
+    touch-bound case.
+
+    Why hold 1.32 s: the whole stripe (`2 * half_length`) passes the head in 85.6 mm / 65 mm/s at the
+    fastest accepted speed, so a read that completes must have lasted at least that long: a card that
+    loses the wall in the last 1.32 s before its end passes reads nothing. (At slower speeds the stripe
+    takes longer; the check then covers its last 1.32 s, a lower bound on the real reader's demand.)
+
+    Facing: the outward normal of the card's stripe face (card.xml: the card's thin axis, on the stripe's
+    side) and the direction from the slot's centre line to the head have a cosine of at least
+    `min_facing_cos`; a card turned the other way round passes with its plain face on the head and reads
+    nothing. Why 0.9 (26 degrees): in the 1.5 mm slot the card lies within a degree of the walls, and the
+    skin's tilt (at most 0.12 rad) and the yaw keep a card facing the head above 0.98; a card facing away
+    is near -1. The threshold only has to tell the two apart.
+
+    Why the jitter (3 mm across the slot): the slot module sits in a case whose outline is what the wrist
+    camera sees (the 1.5 mm slot is a third of a pixel at 64 px); varying the module's place by 8x the
+    clearance means the outline does not locate the slot, or the head's wall, to better than millimetres.
+    The tool point is the stripe's centre; its goal is that point just past the head at mid read zone.
     """
 
     half_length: float = 0.0428
+    half_thickness: float = 0.00038
     read_zone: tuple[float, float] = (0.004, 0.011)
     speed_window: tuple[float, float] = (0.015, 0.065)
     slot_half_width: float = 0.00075
+    read_gap: float = 0.0002
     min_facing_cos: float = 0.9
+    hold_seconds: float = 2 * 0.0428 / 0.065
+    target_jitter: tuple[float, float, float] = (0.0, 0.003, 0.0)
 
     def privileged(self, model, data, target_pos):
         head = data.site_xpos[model.site("target/head").id]
@@ -195,26 +227,52 @@ class CardSwipe(Task):
             "target_pos": target_pos,
         }
 
-    def stripe_facing(self, model, data) -> jax.Array:
-        """Returns the cosine between the stripe face's outward normal and the direction to the head."""
+    def _stripe_face(self, model, data) -> jax.Array:
+        """The outward unit normal of the card's stripe face (world frame)."""
         card, stripe = model.geom("tool/card"), model.geom("tool/stripe")
         axis = int(np.argmin(card.size))  # the card's thickness
         normal = np.sign(stripe.pos[axis] - card.pos[axis]) * np.eye(3)[axis]  # card body frame
-        face = jnp.reshape(data.xmat[model.body("tool/card").id], (3, 3)) @ normal
-        head_side = data.geom_xpos[model.geom("target/head").id] - data.site_xpos[model.site("target/head").id]
-        return face @ head_side / jnp.linalg.norm(head_side)
+        return jnp.reshape(data.xmat[model.body("tool/card").id], (3, 3)) @ normal
+
+    def _head_side(self, model, data) -> jax.Array:
+        """The unit vector across the slot from its centre line towards the head (world frame)."""
+        side = data.geom_xpos[model.geom("target/head").id] - data.site_xpos[model.site("target/head").id]
+        return side / jnp.linalg.norm(side)
+
+    def stripe_facing(self, model, data) -> jax.Array:
+        """Returns the cosine between the stripe face's outward normal and the direction to the head."""
+        return self._stripe_face(model, data) @ self._head_side(model, data)
+
+    def head_gap(self, model, data) -> jax.Array:
+        """Returns the gap (m) between the head's face and the card's stripe face, at the head: the distance
+        from the head face's centre (the slot's wall, `slot_half_width` from the centre line) to the plane
+        of the stripe face, along that face's normal; negative while the contact is pressed in. Measured at
+        the head, not at the stripe's centre, so that a card touching the wall at one end only reads as far
+        off as it is where the head is."""
+        face = self._stripe_face(model, data)
+        head = data.site_xpos[model.site("target/head").id]
+        head_face = head + self.slot_half_width * self._head_side(model, data)
+        stripe = data.site_xpos[model.site("tool/stripe").id]  # on the card's mid-plane
+        return (head_face - stripe) @ face - self.half_thickness
+
+    def _passed(self, stripe_x, head_x):
+        return stripe_x - head_x >= self.half_length
 
     def holds(self, model, data, privileged, dt):
         stripe, vel = privileged["tool_pos"], privileged["tool_vel"]
         head = data.site_xpos[model.site("target/head").id]
         floor_z = data.site_xpos[model.site("target/slot_floor").id][2]
-        passed_now = (stripe[0] - head[0] >= self.half_length) & (stripe[0] - vel[0] * dt
-                                                                  - head[0] < self.half_length)
-        in_zone = ((stripe[2] - floor_z >= self.read_zone[0]) & (stripe[2] - floor_z <= self.read_zone[1])
-                   & (jnp.abs(stripe[1] - head[1]) < self.slot_half_width))
+        over_head = ~self._passed(stripe[0] - vel[0] * dt, head[0]) & (stripe[0] - head[0] > -self.half_length)
+        in_zone = (stripe[2] - floor_z >= self.read_zone[0]) & (stripe[2] - floor_z <= self.read_zone[1])
+        pressed = self.head_gap(model, data) <= self.read_gap
         speed_ok = (vel[0] >= self.speed_window[0]) & (vel[0] <= self.speed_window[1])
         facing = self.stripe_facing(model, data) >= self.min_facing_cos
-        return passed_now & in_zone & speed_ok & facing
+        return over_head & in_zone & pressed & speed_ok & facing
+
+    def completes(self, model, data, privileged, dt):
+        stripe_x, vel_x = privileged["tool_pos"][0], privileged["tool_vel"][0]
+        head_x = data.site_xpos[model.site("target/head").id][0]
+        return self._passed(stripe_x, head_x) & ~self._passed(stripe_x - vel_x * dt, head_x)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -264,6 +322,8 @@ def _housing_pairs(tool_geoms, housing_geoms):
 
 PICK_PAIRS = (("hand/skin_pad", "target/block"), ("hand/right_pad", "target/block"), ("target/block", "green_mat"),
               ("hand/left_finger", "target/block"), ("hand/right_finger", "target/block"))
+# The card reader's slot walls (the module) and the case's frames beside them (card_reader.xml), all level.
+CARD_WALLS = ("wall_yp", "wall_yn", "frame_yp", "frame_yn")
 # Looking across the fingers (from the hand's -y side) so that the held card hides the reader behind it.
 CARD_CAMERA = ((0.0, -0.06, -0.005), (1.0, 0.0, 0.0, 0.0, 0.857, 0.514))
 
@@ -303,8 +363,8 @@ def _build(name: str) -> Task:
                          tool_body="tool/key", depth=0.02, clearance=0.0003, episode_seconds=INSERTION_SECONDS, **local)
     if name == "card":
         world = WorldSpec(target_file="card_reader.xml", tool_file="card.xml",
-                          pairs=_pairs(("card",), ("base", "wall_yp", "wall_yn")) + (("tool/card", "green_mat"),)
-                          + tuple((f, f"target/{w}") for f in FINGERS for w in ("wall_yp", "wall_yn")),
+                          pairs=_pairs(("card",), ("base",) + CARD_WALLS) + (("tool/card", "green_mat"),)
+                          + tuple((f, f"target/{w}") for f in FINGERS for w in CARD_WALLS),
                           pair_friction=0.2, wrist_camera=CARD_CAMERA)
         # The paper's card region: a 4 x 4 x 2 cm box in front of the reader (here: before the slot's start).
         return CardSwipe(name=name, world=world, target_body="target/reader", start_site="tool/edge",
