@@ -27,7 +27,9 @@ BATCH = 2
 
 # torchvision's resnet18 has 11,689,512 parameters, of which its 512 -> 1000 classifier holds 513,000.
 # GroupNorm has the same two parameters per channel as BatchNorm, so our body must have the difference.
-RESNET18_BODY = 11_689_512 - 513_000
+# torchvision's resnet18 through layer2 (conv1 9,408 + bn1 128, layer1 147,968, layer2 525,568): the
+# original ViTaL code's truncated trunk, counted from torchvision's layer shapes.
+RESNET18_FIRST_TWO_STAGES = 9_408 + 128 + 147_968 + 525_568
 
 
 def resnet_count(config: BCModelConfig) -> int:
@@ -226,12 +228,14 @@ def test_paper_preset_param_count():
                             example_inputs(config, 1))
     encoder = param_count(shapes["params"]["image_encoder"])
     assert encoder == resnet_count(config)
-    assert encoder - (512 * config.hidden + config.hidden) == RESNET18_BODY
+    readout = 1 + 2 * 128 * config.hidden + config.hidden  # temperature; (x, y) of 128 channels -> hidden
+    assert encoder - readout == RESNET18_FIRST_TWO_STAGES
     total = param_count(shapes)
     assert total == policy_count(config)
-    # The paper reports 7.6M for its BC model; a width-64 ResNet-18 body alone has 11.2M.
-    print(f"paper preset: {total:,} parameters ({encoder:,} in the ResNet-18 encoder)")
-    assert 17e6 < total < 19e6
+    # The paper reports 7.6M for its BC model (the original code truncates ResNet-18 after two stages); ours
+    # is 7.28M, the rest in heads whose shapes we do not copy. The full trunk made 17.8M.
+    print(f"paper preset: {total:,} parameters ({encoder:,} in the truncated ResNet-18 encoder)")
+    assert 7.0e6 < total < 7.8e6
 
 
 def test_gradients_are_finite_and_reach_every_parameter():

@@ -66,14 +66,17 @@ class BCModelConfig:
 def bc_model_preset(name: str) -> BCModelConfig:
     """Returns a fresh BCModelConfig.
 
-    "paper": ResNet-18 (width 64) at 128 px, hidden 256, transformer 8 layers x 4 heads x 256, chunk 10.
+    "paper": the original code's truncated ResNet-18 — its stem and first two stages (width 64, two
+      BasicBlocks each) — read out by a spatial softmax over the 16 x 16 map at 128 px, hidden 256,
+      transformer 8 layers x 4 heads x 256, chunk 10: 7.6M parameters, the paper's count (the full
+      11.2M ResNet-18 trunk with mean pooling made 17.8M).
     "cpu": sized for a 2-core CPU: three ResNet stages of one BasicBlock at width 16 and 64 px, read out by a
       spatial softmax over the last 4 x 4 map, hidden 128, transformer 4 layers x 4 heads x 128, chunk 10.
       One block a stage trains about 1.6x faster than two here: small convolutions run far below the CPU's
       matmul peak. A fourth stage would leave a 2 x 2 map, too coarse to locate the target on.
     """
     if name == "paper":
-        return BCModelConfig()
+        return BCModelConfig(stage_sizes=(2, 2), image_pool="spatial_softmax")
     if name == "cpu":
         return BCModelConfig(image_size=64, encoder_width=16, stage_sizes=(1, 1, 1), image_pool="spatial_softmax",
                              hidden=128, layers=4, heads=4, transformer_width=128)
