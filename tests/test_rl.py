@@ -103,6 +103,23 @@ def test_fresh_residual_is_zero_and_offsets_are_bounded():
     assert float(residual.noise_std(config, 10 * config.noise_steps)) == pytest.approx(0.1)
 
 
+def test_offsets_on_the_first_offset_dims_only():
+    """offset_dims=2 (of 3 here; the paper preset's 3 of 4 is x, y, z and not yaw): the actor and its exploration
+    leave the last value's offset exactly 0 (the critics' target smoothing uses the same mask); RLPD, whose actor is the whole policy, ignores it."""
+    config = dataclasses.replace(small(), offset_dims=2)
+    state = residual.init(jax.random.PRNGKey(0), config, FEATURES, ACTIONS)
+    actor = randomised(state.actor, jax.random.PRNGKey(3))
+    features = 1e3 * jax.random.normal(jax.random.PRNGKey(1), (64, FEATURES))
+    offset = residual.policy_offset(config, actor, features, jnp.ones((64, ACTIONS)))
+    assert float(jnp.abs(offset[:, :2]).max()) > 0.9 and float(jnp.abs(offset[:, 2]).max()) == 0
+    assert float(jnp.abs(residual.explore(config, jax.random.PRNGKey(2), offset, 5.0)[:, 2]).max()) == 0
+    rlpd = dataclasses.replace(small("rlpd"), offset_dims=2)
+    np.testing.assert_array_equal(residual.offset_mask(rlpd, ACTIONS), np.ones(ACTIONS))
+    paper, paper_rlpd = residual.rl_preset("paper", "vital"), residual.rl_preset("paper", "rlpd")
+    assert (paper.offset_dims, paper.actor_q, paper_rlpd.actor_q) == (3, "min", "mean")
+    np.testing.assert_array_equal(residual.offset_mask(paper, 4), [1, 1, 1, 0])
+
+
 @pytest.mark.parametrize("method", residual.METHODS)
 def test_update_changes_params_and_is_deterministic(method):
     config = small(method)

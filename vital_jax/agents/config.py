@@ -106,7 +106,8 @@ class RLConfig:
         (TD3+BC's form: an offset must raise Q by offset_penalty * mean|Q| * offset^2 to be taken; 0.4 is
         TD3+BC's alpha = 2.5); 0 leaves the actor to the critics alone.
       actor_l2: L2 weight penalty on the actor; offset_fraction: the residual bound as a fraction of the
-        data's largest absolute action (vital only).
+        data's largest absolute action (vital only); offset_dims: the residual offsets the action's first
+        offset_dims values only (3: x, y, z, as the original code does), 0 every value (vital only).
       replay: "pixels" (store images; augment and encode at every sample, the paper's way) or
         "features" (encode `feature_copies` augmented copies once at insertion, sample among them).
       semantic: semantic background augmentation of replayed images (ViTaL yes; RLPD no, as in the paper).
@@ -139,6 +140,7 @@ class RLConfig:
     offset_penalty: float = 0.0
     actor_l2: float = 1e-4
     offset_fraction: float = 0.2
+    offset_dims: int = 0
     replay: str = "pixels"
     feature_copies: int = 4
     semantic: bool = True
@@ -163,7 +165,7 @@ class RLConfig:
         check_fields(self, positive=("num_worlds", "env_steps", "utd", "batch_size", "n_step", "actor_lr",
                                      "critic_lr", "feature_copies", "log_every", "checkpoint_every", "eval_episodes",
                                      "noise_steps"),
-                     non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "offset_penalty",
+                     non_negative=("noise_start", "noise_end", "noise_clip", "actor_l2", "offset_penalty", "offset_dims",
                                    "warmup_steps", "actor_warmup_steps", "eval_every"),
                      fractions=("discount", "tau", "offset_fraction", "demo_fraction"))
 
@@ -175,9 +177,10 @@ def rl_preset(preset: str, method: str) -> RLConfig:
     below its base policy in every seed measured (README, "Why the residual collapsed")."""
     # RLPD's actor is the whole policy: it learns from the first update (a zero actor would stand still).
     rlpd = {"critic_members": 10, "target_members": 2, "demo_fraction": 0.5, "semantic": False,
-            "actor_warmup_steps": 0}
+            "actor_warmup_steps": 0, "actor_q": "mean"}
     if preset == "paper":
-        config = RLConfig(method=method, preset=preset)
+        # ViTaL as the original code: the actor on the minimum of its two critics, offsets on x, y, z only.
+        config = RLConfig(method=method, preset=preset, actor_q="min", offset_dims=3)
         if method == "rlpd":
             config = dataclasses.replace(config, actor_hidden=(256,) * 4, **rlpd)
         return config

@@ -83,15 +83,25 @@ def noise_std(config: RLConfig, transitions: jax.Array) -> jax.Array:
     return config.noise_start + fraction * (config.noise_end - config.noise_start)
 
 
+def offset_mask(config: RLConfig, action_dim: int) -> jax.Array:
+    """(A,) 1 on the action values the residual may offset, 0 elsewhere: the first `offset_dims` for ViTaL
+    (3: x, y, z, as the original code), every value when it is 0 and for RLPD (whose actor is the policy)."""
+    dims = config.offset_dims if config.method == "vital" and config.offset_dims > 0 else action_dim
+    return (jnp.arange(action_dim) < dims).astype(jnp.float32)
+
+
 def policy_offset(config: RLConfig, actor_params, features: jax.Array, base_scaled: jax.Array) -> jax.Array:
-    """The actor's offset in [-1, 1]^A (tanh) for features (B, F) and the base action / action scale (B, A)."""
+    """The actor's offset in [-1, 1]^A (tanh; 0 outside `offset_mask`) for features (B, F) and the base
+    action / action scale (B, A)."""
     actor, _ = networks(config, base_scaled.shape[-1])
-    return actor.apply(actor_params, jnp.concatenate([features, base_scaled], -1), jnp.ones(base_scaled.shape[-1]))
+    return actor.apply(actor_params, jnp.concatenate([features, base_scaled], -1),
+                       offset_mask(config, base_scaled.shape[-1]))
 
 
 def explore(config: RLConfig, key: jax.Array, offset: jax.Array, std: jax.Array) -> jax.Array:
-    """Gaussian exploration around an offset in [-1, 1], kept in [-1, 1]."""
-    return jnp.clip(offset + std * jax.random.normal(key, offset.shape), -1.0, 1.0)
+    """Gaussian exploration around an offset in [-1, 1], kept in [-1, 1] (and at 0 outside `offset_mask`)."""
+    noise = std * jax.random.normal(key, offset.shape) * offset_mask(config, offset.shape[-1])
+    return jnp.clip(offset + noise, -1.0, 1.0)
 
 
 def _q(config: RLConfig, critic_params, features, base_scaled, offset) -> jax.Array:
@@ -104,6 +114,7 @@ def _critic_step(config: RLConfig, state: RLState, batch: dict, std: jax.Array):
     rng, k_noise, k_members = jax.random.split(state.rng, 3)
     next_offset = policy_offset(config, state.actor, batch["next_features"], batch["next_base"])
     smoothing = jnp.clip(std * jax.random.normal(k_noise, next_offset.shape), -config.noise_clip, config.noise_clip)
+    smoothing = smoothing * offset_mask(config, next_offset.shape[-1])
     next_offset = jnp.clip(next_offset + smoothing, -1.0, 1.0)
     next_q = _q(config, state.target_critic, batch["next_features"], batch["next_base"], next_offset)
     members = jax.random.choice(k_members, config.critic_members, (config.target_members,), replace=False)
