@@ -15,7 +15,6 @@ is in the slot, so the hand (and the camera) moves with the module.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from common import setup_logging
