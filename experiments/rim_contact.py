@@ -1,12 +1,13 @@
-"""How often do demonstrations touch the rim, and how hard do they press? (insertion datasets)
+"""How often do demonstrations touch the rim, and how hard do they press?
 
   python experiments/rim_contact.py --data DIR [DIR ...] [--threshold 20] [--json FILE]
 
 An episode has rim contact when the skin reads more than `--threshold` µT (|B| over the 15 baseline-subtracted
-axes) while the tool point is still above the hole's entrance (less than 0.5 mm below it): the tool met the
-target's face before it went in. Also reports the strongest single channel per episode (median, p90), µT.
-Reads the privileged tool and goal positions the simulator records; the entrance is the goal plus the
-task's depth. For a task without a hole (card, pick) only the peaks are reported.
+axes) while the tool point is still above the target's opening (less than 0.5 mm below it): the tool met the
+target's face (a hole's rim, the top of a card reader's walls) before it went in. Also reports the strongest
+single channel per episode (median, p90), µT. Reads the privileged tool and goal positions the simulator
+records; the opening is the goal plus `Task.entrance_height()`. For a task without one (pick) only the
+peaks are reported.
 """
 
 from __future__ import annotations
@@ -26,11 +27,11 @@ BELOW_ENTRANCE = 0.0005  # m: a tool point this far below the entrance is in the
 
 def rim_contact(path: Path, threshold: float) -> dict:
     """{task, episodes, rim_contact, share, peak_median_uT, peak_p90_uT} of the dataset at `path`
-    (rim_contact and share None for a task without a hole)."""
+    (rim_contact and share None for a task without an opening)."""
     from vital_jax.envs import make_task
 
     metadata = read_metadata(path)
-    depth = getattr(make_task(metadata["task"]), "depth", None)
+    depth = make_task(metadata["task"]).entrance_height()
     touched, peaks = [], []
     for episode in iter_episodes(path, metadata):
         peaks.append(float(np.abs(episode["tactile"]).max()))
@@ -58,7 +59,7 @@ def main() -> None:
     results = [rim_contact(path, args.threshold) for path in args.data]
     for r in results:
         contact = (f"rim contact in {r['rim_contact']}/{r['episodes']} episodes ({100 * r['share']:.0f} %)"
-                   if r["share"] is not None else f"{r['episodes']} episodes, no hole")
+                   if r["share"] is not None else f"{r['episodes']} episodes, no opening")
         log.info("%s: %s, strongest channel median %.0f µT, p90 %.0f µT", r["task"], contact, r["peak_median_uT"],
                  r["peak_p90_uT"])
     if args.json:

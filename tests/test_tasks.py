@@ -124,6 +124,19 @@ def test_card_slot_module_edges_hidden_at_every_jitter():
         assert slot_edge + abs(dy) < window  # the slot never under a frame
 
 
+def test_card_entrance_height_is_the_mjcf_slot_mouth(envs):
+    """The stripe's height above its goal with the card's edge at the walls' top, from the MJCF's boxes and
+    sites (independent of CardSwipe's constants)."""
+    env = envs["card"]
+    m, d = env.mj_model, _placed(env, (0.0, 0.0, 0.0))
+    wall = m.geom("target/wall_yp").id
+    mouth = d.geom_xpos[wall][2] + m.geom_size[wall][2]
+    edge_below_stripe = d.site_xpos[m.site("tool/stripe").id][2] - d.site_xpos[m.site("tool/edge").id][2]
+    goal = float(env.task.privileged(m, d, np.asarray(env.task.world.target_pos))["goal_pos"][2])
+    assert env.task.entrance_height() == pytest.approx(mouth + edge_below_stripe - goal, abs=1e-9)
+    assert make_task("usb").entrance_height() == make_task("usb").depth and make_task("pick").entrance_height() is None
+
+
 def _placed(env, tool_point_offset, yaw=0.0, skin=None):
     """MjData with the hand at `yaw` and placed so that the task's tool point sits at its goal + offset (m)."""
     m = env.mj_model

@@ -83,6 +83,11 @@ class Task:
         state where `completes` is true."""
         raise NotImplementedError
 
+    def entrance_height(self) -> float | None:
+        """The tool point's height above its goal (m) when the tool reaches the target's opening (a hole's
+        entrance, a slot's mouth); None for a target without one."""
+        return None
+
     def completes(self, model: mujoco.MjModel, data, privileged: dict[str, jax.Array], dt: float) -> jax.Array:
         """Returns a bool scalar: a run of `holds` ending in this state finishes the task (the card's trailing
         end passing the head ends its read); true for tasks whose condition only has to be held."""
@@ -137,6 +142,9 @@ class Insertion(Task):
     max_tilt: float = 0.1
     hold_seconds: float = 0.4
     target_jitter: tuple[float, float, float] = (0.003, 0.003, 0.05)
+
+    def entrance_height(self) -> float:
+        return self.depth
 
     def _tips_and_bottoms(self, model, data) -> tuple[jax.Array, jax.Array]:
         """(n, 3) tip positions and (n, 3) bottom positions, world frame, m."""
@@ -204,10 +212,14 @@ class CardSwipe(Task):
     camera sees (the 1.5 mm slot is a third of a pixel at 64 px); varying the module's place by 8x the
     clearance means the outline does not locate the slot, or the head's wall, to better than millimetres.
     The tool point is the stripe's centre; its goal is that point just past the head at mid read zone.
+    `slot_depth` (the slot floor to the walls' top) and `stripe_height` (the stripe's centre line above the
+    card's edge) are card_reader.xml's and card.xml's.
     """
 
     half_length: float = 0.0428
     half_thickness: float = 0.00038
+    slot_depth: float = 0.019
+    stripe_height: float = 0.006
     read_zone: tuple[float, float] = (0.004, 0.011)
     speed_window: tuple[float, float] = (0.015, 0.065)
     slot_half_width: float = 0.00075
@@ -226,6 +238,10 @@ class CardSwipe(Task):
             "goal_pos": goal,
             "target_pos": target_pos,
         }
+
+    def entrance_height(self) -> float:
+        """The stripe's height above its goal (mid read zone) with the card's edge at the slot's mouth."""
+        return self.slot_depth + self.stripe_height - sum(self.read_zone) / 2
 
     def _stripe_face(self, model, data) -> jax.Array:
         """The outward unit normal of the card's stripe face (world frame)."""
