@@ -42,15 +42,18 @@ def checkpoint_steps(run_dir: Path) -> list[int]:
     return sorted(int(p.name) for p in directory.iterdir() if p.name.isdigit()) if directory.is_dir() else []
 
 
-def logged_steps(run_dir: Path, key: str) -> list[int]:
-    """The `key` (step, iteration) of every whole line of RUN/metrics.jsonl (a torn last line is skipped)."""
+def logged_steps(run_dir: Path, key: str, having: str | None = None) -> list[int]:
+    """The `key` (step, iteration) of every whole line of RUN/metrics.jsonl (a torn last line is skipped);
+    with `having`, only of the records that have that field (the training records, not the validations)."""
     path = Path(run_dir) / "metrics.jsonl"
     steps = []
     for line in path.read_text().splitlines() if path.exists() else []:
         try:
-            steps.append(json.loads(line)[key])
+            record = json.loads(line)
         except json.JSONDecodeError:
-            pass
+            continue
+        if having is None or having in record:
+            steps.append(record[key])
     return steps
 
 
@@ -163,7 +166,7 @@ def check_rl(args, out: Path, kills: list[dict]) -> dict:
 
     config = config_io.override(rl_preset(args.preset, args.method or "vital"), args.set)
     iterations = -(-config.env_steps // config.num_worlds)
-    logged = logged_steps(out / "killed", "iteration")
+    logged = logged_steps(out / "killed", "iteration", having="mean_reward")
     expected = list(range(config.log_every, iterations + 1, config.log_every))
     expected += [iterations] if not expected or expected[-1] != iterations else []
     _, replay = train_rl(config, args.task, args.bc, out / "killed")

@@ -47,7 +47,7 @@ def tiny_bc(method: str, action_dim: int, image_size: int) -> bc.BCConfig:
 # The tiny learner as train_rl.py overrides of the cpu preset, and the length of the runs fixture's run.
 TINY_RL = ["num_worlds=4", "warmup_steps=2", "actor_warmup_steps=4", "critic_hidden=16,16", "actor_hidden=16",
            "batch_size=8", "utd=2", "log_every=1"]
-RUN_RL = ["env_steps=80", "checkpoint_every=4"]
+RUN_RL = ["env_steps=80", "checkpoint_every=4", "eval_every=10", "eval_episodes=1"]
 
 
 def bc_tree(root: Path, **metadata) -> None:
@@ -77,7 +77,7 @@ def runs(tmp_path_factory):
     command = train_rl_command(root / "bc", root / "rl", overrides)
     rl_dir = root / "rl"
     assert chaos.run_killed(command, root.parent / "train_rl.log", lambda: 8 in chaos.checkpoint_steps(rl_dir), 0.0)
-    killed, seam = chaos.logged_steps(rl_dir, "iteration"), chaos.checkpoint_steps(rl_dir)[-1]
+    killed, seam = chaos.logged_steps(rl_dir, "iteration", having="mean_reward"), chaos.checkpoint_steps(rl_dir)[-1]
     rl_config = config_io.override(residual.rl_preset("cpu", "vital"), overrides)
     learner = train_rl(rl_config, "pick", root / "bc", rl_dir)  # the same run, resumed in this process
     return SimpleNamespace(root=root, killed=killed, seam=seam, learner=learner, rl_config=rl_config)
@@ -127,6 +127,22 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     assert int(learner[0].updates) == frozen.rl_config.utd
 
 
+def test_a_run_that_never_beats_its_base_keeps_the_base_as_its_policy(runs):
+    """The runs fixture validates (eval_every) the base before iteration 0 and then every 10 iterations, across
+    its kill and resume; on the synthetic pick data no validation succeeds, so a tie keeps the earliest: the
+    run's policy (what load_policy acts with) is the zero residual, the base policy, while the learner's
+    own actor has moved."""
+    records = [json.loads(line) for line in (runs.root / "rl" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in records if "eval_success_rate" in r] == [0, 10, 20]
+    policy = load_policy(runs.root / "rl")
+    model = policy.bc_config.model
+    features = jax.random.normal(jax.random.PRNGKey(1), (32, model.feature_dim))
+    base = jax.random.normal(jax.random.PRNGKey(2), (32, model.action_dim))
+    kept = residual.policy_offset(runs.rl_config, jax.device_get(policy.actor_params), features, base)
+    learned = residual.policy_offset(runs.rl_config, jax.device_get(runs.learner[0].actor), features, base)
+    assert float(jnp.abs(kept).max()) == 0 and float(jnp.abs(learned).max()) > 0
+
+
 def test_demo_reward_equals_the_env_reward(expert_runs, runs, tmp_path):
     """RLPD's demonstration stream recomputes the reward from the recorded poses: it must be the reward the
     env gave for the same steps (dense term every step, the success bonus on a successful episode's last)."""
@@ -150,6 +166,7 @@ def test_demo_reward_equals_the_env_reward(expert_runs, runs, tmp_path):
 def test_a_sigkilled_rl_process_resumes_without_crossing_its_seam(runs):
     assert runs.seam >= 8 and runs.killed == list(range(1, len(runs.killed) + 1)) and runs.killed[-1] >= runs.seam
     records = [json.loads(line) for line in (runs.root / "rl" / "metrics.jsonl").read_text().splitlines()]
+    records = [r for r in records if "mean_reward" in r]  # the training records (validations aside)
     assert [r["iteration"] for r in records] == list(range(1, 21))  # contiguous: redone from the checkpoint
     assert int(runs.learner[0].updates) == 20 * runs.rl_config.utd
     assert int(runs.learner[1].size) == 20
@@ -184,8 +201,11 @@ def check_same_run(run_dir: Path, reference_dir: Path, learner, iterations: int)
     """The RL run at run_dir (on a mesh of several devices) is the run at reference_dir, which ended with
     `learner` (on this process's one device): the same metrics, iteration by iteration, and its last
     checkpoint restores here, on one device, to the same trajectories in the replay and the same networks."""
-    records = [[json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
-               for d in (run_dir, reference_dir)]
+    lines = [[json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
+             for d in (run_dir, reference_dir)]
+    validations = [[(r["iteration"], r["eval_success_rate"]) for r in run if "eval_success_rate" in r] for run in lines]
+    assert validations[0] == validations[1]
+    records = [[r for r in run if "mean_reward" in r] for run in lines]
     assert [r["iteration"] for r in records[0]] == [r["iteration"] for r in records[1]] == list(
         range(1, iterations + 1))
     for key in ("mean_reward", "critic_loss", "actor_loss", "q"):
@@ -228,21 +248,21 @@ def test_rl_on_two_processes_of_two_devices_equals_one_device(tmp_path):
 
 
 def test_a_moved_tree_of_runs_evaluates_and_exports(runs, tmp_path):
+    actor = jax.device_get(load_policy(runs.root / "rl").actor_params)  # the run's policy, in its place
     moved = tmp_path / "elsewhere"
     shutil.copytree(runs.root, moved)
     hidden = runs.root.with_name("hidden")
     runs.root.rename(hidden)  # nothing may still point at the old place
     try:
-        check_moved_tree(runs, moved, tmp_path)
+        check_moved_tree(runs, moved, tmp_path, actor)
     finally:
         hidden.rename(runs.root)
 
 
-def check_moved_tree(runs, moved, tmp_path):
+def check_moved_tree(runs, moved, tmp_path, actor):
     policy = load_policy(moved / "rl")
     assert (policy.task, policy.method, policy.run_dir) == ("pick", "vital", (moved / "rl").resolve())
-    restored = jax.tree.map(np.asarray, runs.learner[0].actor)
-    assert all(jax.tree.leaves(jax.tree.map(np.array_equal, restored, jax.device_get(policy.actor_params))))
+    assert all(jax.tree.leaves(jax.tree.map(np.array_equal, actor, jax.device_get(policy.actor_params))))
     config = policy_env_config(policy)
     assert (config.image_size, config.control_hz) == (SIZE, 6.0)
     result = evaluate(eval_env(policy.task, "in_domain", config, 2), policy.act, policy.init, 2, seed=3,

@@ -115,6 +115,10 @@ class RLConfig:
       warmup_steps: transitions collected before the first update.
       actor_warmup_steps: transitions before the first actor update: until then only the critics learn, so
         the residual stays zero (the BC policy) instead of following an untrained critic.
+      eval_every: iterations (one step of every world) between validations of the policy, which select the
+        run's policy: the best validated, the base policy (before the first iteration) included
+        (`vital_jax.train.rl`); 0: no validation, the run's policy is its last actor. eval_episodes: episodes
+        per validation. log_every, checkpoint_every: in iterations.
     """
 
     method: str = "vital"

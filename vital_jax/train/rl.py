@@ -6,6 +6,13 @@ run's; then RUN/metrics.jsonl, RUN/tensorboard/ (the same scalars) and RUN/check
 optimisers, replay buffer, counters, rng).
 Running it again on the same directory resumes from the last checkpoint (the worlds start fresh episodes;
 the learner continues where it was).
+
+With `eval_every` > 0 the run selects its policy: before the first iteration (the base policy: a fresh
+residual is zero) and every `eval_every` iterations it evaluates the deterministic policy for `eval_episodes`
+in-domain episodes from validation starts (seed EVAL_SEED_OFFSET + seed, which neither the demonstrations
+nor eval.py's default use), and the checkpoint's `actor` — what `load_policy` and the evaluations act
+with — is the best evaluated so far (a tie keeps the earlier). The learner trains on regardless. This keeps
+a run that unlearns from ending below what it reached; it does not remove what makes it unlearn.
 """
 
 from __future__ import annotations
@@ -26,9 +33,12 @@ from vital_jax.data import load_dataset
 from vital_jax.data.replay import replay_cut
 from vital_jax.envs import AutoReset, Batched, EnvConfig, EpisodeLimit, episode_steps, registry
 from vital_jax.models import param_count
+from vital_jax.policy.evaluate import eval_env, evaluate
+from vital_jax.policy.load import make_actor
 from vital_jax.policy.residual import make_frozen
 from vital_jax.runs import Checkpointer, MetricsLog, relative_path, resolve_path, start_run
 from vital_jax.train import online
+from vital_jax.train.bc import EVAL_SEED_OFFSET, EVAL_WORLDS
 
 log = logging.getLogger(__name__)
 
@@ -83,13 +93,41 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
              "worlds and batch split over %d devices", rl_config.method, rl_config.preset,
              param_count(learner[0].actor) / 1e6, param_count(learner[0].critic) / 1e6, rl_config.num_worlds,
              iterations, rl_config.utd, parallel.mesh().size)
+    select = rl_config.eval_every > 0
+    # The best actor is kept on the host: the iteration donates the learner's buffers.
+    best = {"actor": jax.device_get(learner[0].actor), "success": np.array(-1.0, np.float32),
+            "iteration": np.array(0, np.int32)}
+    if select and done_iterations:
+        best = checkpointer.restore({"best": best})["best"]
     frozen, demos, carry, learner = online.place(frozen, demos, carry, learner)
+    if select:
+        devices = parallel.mesh().size  # the validation's worlds: no more than its episodes need
+        validation = eval_env(task, "in_domain", env_config,
+                              min(EVAL_WORLDS, -(-rl_config.eval_episodes // devices) * devices))
+        act, init_policy, _ = make_actor(bc_config, bc_params, normaliser, rl_config, learner[0].actor)
+
+    def consider(iteration: int, metrics_log: MetricsLog) -> None:
+        """Evaluates the learner's actor; keeps it as the run's policy when it beats the best so far."""
+        nonlocal best
+        result = evaluate(validation, act, init_policy, rl_config.eval_episodes,
+                          seed=EVAL_SEED_OFFSET + rl_config.seed, params=(learner[0].actor, frozen))
+        metrics_log.write({"iteration": iteration, "eval_setting": "in_domain",
+                           "eval_success_rate": result["success_rate"]})
+        if result["success_rate"] > float(best["success"]):
+            best = {"actor": jax.device_get(learner[0].actor), "success": np.array(result["success_rate"], np.float32),
+                    "iteration": np.array(iteration, np.int32)}
+        log.info("iteration %d: validation success %d/%d; the run's policy is iteration %d's (%.0f %%)",
+                 iteration, result["successes"], result["episodes"], int(best["iteration"]),
+                 100 * float(best["success"]))
+
     main = parallel.is_main()  # of several processes, the first writes the metrics
     bar = tqdm(range(done_iterations, iterations), initial=done_iterations, total=iterations, desc=rl_config.method,
                disable=not main)
     window = {"reward": [], "episodes": 0.0, "successes": 0.0}
     tick = time.perf_counter()
     with MetricsLog(run_dir, "iteration", done_iterations, write=main) as metrics_log:  # and TensorBoard
+        if select and not done_iterations:
+            consider(0, metrics_log)
         for it in bar:
             carry, learner, metrics = online.iteration(env, frozen, demos, carry, learner, it * rl_config.num_worlds)
             metrics = jax.device_get(metrics)
@@ -111,9 +149,13 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
                 bar.set_postfix(ret=f"{record['mean_reward']:.2f}", success=f"{record['success_rate']:.2f}",
                                 updates_per_s=f"{record['updates_per_s']:.0f}")
                 window = {"reward": [], "episodes": 0.0, "successes": 0.0}
+            if select and (done % rl_config.eval_every == 0 or done == iterations):
+                consider(done, metrics_log)
+                tick = time.perf_counter()
             if stop_after is not None and done - done_iterations >= stop_after:
                 break
             if done % rl_config.checkpoint_every == 0 or done == iterations:
-                checkpointer.save(done, {"learner": learner, "actor": learner[0].actor})
+                policy = {"actor": best["actor"], "best": best} if select else {"actor": learner[0].actor}
+                checkpointer.save(done, {"learner": learner, **policy})
     checkpointer.close()
     return learner
