@@ -13,8 +13,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import jax
-import pytest
+# The suite's programs are tiny and compiled once each, so compiling is most of its time: LLVM's backend at
+# optimisation level 0 compiles them about a third faster (the runs fixture of test_train.py: 97 s -> 66 s)
+# and runs them a little slower. Only the tests set it (users and benchmarks compile at XLA's default); XLA's
+# own passes, which decide what is computed, are the same. Set before JAX starts its backend; the tests'
+# subprocesses inherit it (`host_devices_env` keeps it).
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+if TEST_XLA_FLAGS not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 from vital_jax.envs import AutoReset, Batched, EpisodeLimit, env_preset, experts, registry
 from vital_jax.envs.rollout import jit_rollout, split_episodes
@@ -36,7 +45,8 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 def host_devices_env(devices: int = 4, **variables: str) -> dict[str, str]:
     """The environment of a subprocess whose CPU is split into `devices` host devices (XLA's
     --xla_force_host_platform_device_count): a mesh of several devices on this machine; `variables` added."""
-    return {**os.environ, **variables, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+    return {**os.environ, **variables,
+            "XLA_FLAGS": f"{os.environ['XLA_FLAGS']} --xla_force_host_platform_device_count={devices}"}
 
 
 def run_processes(command: list[str], logs: Path, processes: int = 2, devices: int = 2, timeout: float = 400.0,
