@@ -84,9 +84,10 @@ NAMES = {"baku": "BAKU", "visk": "ViSk", "rlpd": "RLPD", "vital_bc": "ViTaL-BC",
          "visual_residual": "visual BC + residual RL", "baku_semantic": "BAKU + semantic aug."}
 BC_METHODS = ("baku", "visk", "vital_bc", "baku_semantic")
 RL_BASE = {"vital": "vital_bc", "rlpd": "vital_bc", "visual_residual": "baku"}  # RL method -> its BC run
-# Seconds each kind of job takes with the cpu preset on a 2-core machine (README, "Throughput"): the first
-# estimate; once jobs finish, the estimate is scaled by how long they actually took.
-ESTIMATE_S = {"demos": 120, "bc": 600, "rl": 600, "rlpd": 900, "localiser": 300, "eval": 90, "eval_far": 150}
+# Seconds each kind of job takes with the cpu preset on a 2-core machine, per seed trained or setting
+# evaluated (the stages of `make train`, README): the first estimate; once jobs finish, the estimate is
+# scaled by how long they actually took.
+ESTIMATE_S = {"demos": 90, "bc": 300, "rl": 200, "rlpd": 500, "localiser": 300, "eval": 30, "eval_far": 60}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +106,7 @@ class Job:
 
     @property
     def estimate_s(self) -> float:
-        return ESTIMATE_S[self.kind] * max(1, len(self.markers))
+        return ESTIMATE_S[self.kind] * max(1, len(self.outputs))  # per seed trained, per setting evaluated
 
 
 def script(name: str, *args) -> tuple[str, ...]:
@@ -138,9 +139,11 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
         for method in bc_methods:
             todo = [s for s in seeds if not (root / method / f"seed{s}" / "done").exists()]
             markers = tuple(root / method / f"seed{s}" / "done" for s in seeds)
+            # No evaluations during training: the tables' own (below) are what the runs are judged by.
             jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}", "bc",
                             (script("train_bc", "--task", task, "--method", method, "--preset", preset, "--data",
-                                    demos, "--out", root / method, "--seeds", *(todo or seeds)),), markers, markers))
+                                    demos, "--out", root / method, "--seeds", *(todo or seeds),
+                                    "--set", "eval_every=0"),), markers, markers))
         for method in [m for m in ("vital", "visual_residual", "rlpd") if m in methods]:
             for seed in seeds:
                 run = root / method / f"seed{seed}"
@@ -155,23 +158,28 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
                                                                  script("train_localiser", "--task", task, "--out",
                                                                         localiser)),
                             (localiser / "done",), (localiser / "done",)))
+        # One evaluation process per run and localiser: it loads the policy once and evaluates the settings
+        # whose results are missing one after another (the cells two tables share are evaluated once).
+        groups: dict[tuple[str, str | None], list[str]] = {}
         for _, _, method, setting, reach in sorted({c for c in needed if c[1] == task}, key=str):
+            groups.setdefault((method, reach), []).append(setting)
+        for (method, reach), settings in sorted(groups.items(), key=str):
             for seed in seeds:
-                path = eval_path(out, task, method, seed, setting, reach)
-                if any(j.outputs == (path,) for j in jobs):
-                    continue
+                paths = {s: eval_path(out, task, method, seed, s, reach) for s in settings}
+                todo = [s for s, path in paths.items() if not path.exists()] or settings
                 extra = ("--reach", reach) + (("--localiser", root / "localiser") if reach == "learned" else ())
-                jobs.append(Job(f"{task}: eval {method} seed {seed} {setting}{' ' + reach if reach else ''}",
+                template = eval_path(out, task, method, seed, "{setting}", reach)
+                jobs.append(Job(f"{task}: eval {method} seed {seed} {' '.join(todo)}{' ' + reach if reach else ''}",
                                 "eval_far" if reach else "eval",
-                                (script("eval", "--run", root / method / f"seed{seed}", "--setting", setting,
-                                        "--episodes", episodes, "--json", path, *(extra if reach else ())),),
-                                (path,)))
+                                (script("eval", "--run", root / method / f"seed{seed}", "--setting", *todo,
+                                        "--episodes", episodes, "--json", template, *(extra if reach else ())),),
+                                tuple(paths.values())))
     return jobs
 
 
-def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run) -> None:
+def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambda job: None) -> None:
     """Runs the jobs not done, in order, each with its output in log_dir; stops at the first failure, naming
-    the job and its log. Prints progress and the estimated time left."""
+    the job and its log. Prints progress and the estimated time left; calls `after(job)` when a job is done."""
     log_dir.mkdir(parents=True, exist_ok=True)
     todo = [j for j in jobs if not j.done()]
     log.info("%d of %d jobs done; %d to run, about %.0f min by the first estimate", len(jobs) - len(todo),
@@ -195,6 +203,8 @@ def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run) -> None:
             raise SystemExit(f"{job.name}: finished but did not write {missing}; its output: {path}")
         spent += time.time() - started
         estimated += job.estimate_s
+        log.info("%s: done in %.1f min", job.name, (time.time() - started) / 60)
+        after(job)
 
 
 def records(out: Path, tasks, seeds, tables) -> list[dict]:
@@ -375,12 +385,18 @@ def main() -> None:
         print(f"{len(todo)} of {len(jobs)} jobs to run, about {sum(j.estimate_s for j in todo) / 3600:.1f} h "
               f"by the first estimate (the cpu preset on 2 cores)")
         return
-    execute(jobs, args.out / "logs", log)
-    rows = records(args.out, args.tasks, args.seeds, args.tables)
-    write_json(args.out / "tables.json", rows)
-    (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks))
-    if curves(args.out, args.tasks, args.seeds, args.out / "curves.png"):
-        log.info("wrote %s", args.out / "curves.png")
+
+    def write_tables(job=None) -> None:
+        """The tables from every evaluation so far (after each job: a stopped sweep leaves its results)."""
+        rows = records(args.out, args.tasks, args.seeds, args.tables)
+        write_json(args.out / "tables.json", rows)
+        (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks))
+        if (job is None or job.kind in ("rl", "rlpd")) and curves(args.out, args.tasks, args.seeds,
+                                                                 args.out / "curves.png"):
+            log.info("wrote %s", args.out / "curves.png")
+
+    execute(jobs, args.out / "logs", log, after=write_tables)
+    write_tables()
     log.info("wrote %s and %s", args.out / "tables.md", args.out / "tables.json")
 
 

@@ -26,9 +26,22 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     assert command[command.index("--bc") + 1] == str(tmp_path / "usb" / "baku" / "seed1")  # no touch anywhere
     assert command[command.index("--method") + 1] == "vital" and "seed=1" in command
     evals = [j for j in jobs if j.kind == "eval"]
-    # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each, every one after the runs it reads.
-    assert len(evals) == 16 and all(names.index(j.name) > names.index("usb: visual_residual seed 1") for j in evals)
-    assert all(j.outputs[0].parent == tmp_path / "usb" / "eval" for j in evals)
+    # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each: one process per run (6 methods x 2 seeds)
+    # evaluating its settings, every one after the runs it reads.
+    assert len(evals) == 12 and sum(len(j.outputs) for j in evals) == 16
+    assert all(names.index(j.name) > names.index("usb: visual_residual seed 1") for j in evals)
+    assert all(o.parent == tmp_path / "usb" / "eval" for j in evals for o in j.outputs)
+    baku = next(j for j in evals if j.name.startswith("usb: eval baku seed 0"))
+    command = baku.commands[0]
+    assert command[command.index("--setting") + 1:command.index("--episodes")] == ("in_domain", "spatial_scene")
+    assert command[command.index("--json") + 1] == str(tmp_path / "usb" / "eval" / "baku_seed0_{setting}.json")
+    baku.outputs[0].parent.mkdir(parents=True)
+    baku.outputs[0].write_text("{}")  # in_domain done: the plan made again evaluates spatial_scene alone
+    again = next(j for j in paper_tables.plan(tmp_path, ["usb"], [0, 1], [4], "cpu", 50)
+                 if j.name.startswith("usb: eval baku seed 0"))
+    command = again.commands[0]
+    assert command[command.index("--setting") + 1:command.index("--episodes")] == ("spatial_scene",)
+    assert again.outputs == baku.outputs and not again.done()
     assert {j.kind for j in paper_tables.plan(tmp_path, ["card"], [0], [5], "cpu", 10)} >= {"localiser", "eval_far"}
 
 
@@ -39,10 +52,12 @@ def fake_run(calls, fail=None):
         calls.append(command)
         if fail and fail in command:
             return subprocess.CompletedProcess(command, 3)
-        if "--json" in command:
-            path = Path(command[command.index("--json") + 1])
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps({"episodes": 10, "successes": 6}))
+        if "--json" in command:  # eval.py: one file per setting
+            template = command[command.index("--json") + 1]
+            for setting in command[command.index("--setting") + 1:command.index("--episodes")]:
+                path = Path(template.replace("{setting}", setting))
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps({"episodes": 10, "successes": 6}))
         if any(c.endswith("subsample.py") for c in command):
             out = Path(command[command.index("--out") + 1])
             out.mkdir(parents=True, exist_ok=True)
@@ -100,3 +115,14 @@ def test_tables_and_claims_read_the_records():
     assert "| method | plug | usb |" in text  # the paper's column order, only the tasks asked for
     assert "| ViTaL | paper 9/10 · ours 20% (20-20; CI 14-27; 3 seeds) | paper 9/10 · ours 80% (70-90; CI" in text
     assert "| BAKU + semantic aug. | paper 4.7/10 · ours not run | paper 2.3/10 · ours not run |" in text
+
+
+def test_eval_of_several_settings_needs_a_json_name_for_each():
+    """eval.py evaluates several settings in one process (the sweep's eval jobs), one JSON each: a --json
+    without {setting} would write them all to one file, and is refused before any work."""
+    command = [sys.executable, str(Path(paper_tables.__file__).with_name("eval.py")), "--run", "nowhere",
+               "--setting", "in_domain", "scene"]
+    done = subprocess.run(command + ["--json", "out.json"], capture_output=True, text=True)
+    assert done.returncode == 2 and "--json out.json: with several settings it must contain {setting}" in done.stderr
+    done = subprocess.run(command[:-1] + ["in_domain"], capture_output=True, text=True)
+    assert done.returncode == 2 and "a setting named twice" in done.stderr

@@ -178,7 +178,9 @@ def rl_preset(preset: str, method: str) -> RLConfig:
     """"paper": the paper's settings (one robot, 16k steps, UTD 16, batch 256, pixel replay with
     augmentation). "cpu": 8 worlds, UTD 16 per batched step (2 per transition), feature replay, and for
     ViTaL an offset penalty of 0.4 (TD3+BC's): without it the actor followed the critics' errors and ended
-    below its base policy in every seed measured (README, "Why the residual collapsed")."""
+    below its base policy in every seed measured (README, "Why the residual collapsed"). Both offset x, y
+    and z only, as the original code: on the `cpu` budget it beat offsetting yaw too in 3 of 3 paired seeds
+    (README, "Seeds on the fresh `make train` BC")."""
     # RLPD's actor is the whole policy: it learns from the first update (a zero actor would stand still).
     rlpd = {"critic_members": 10, "target_members": 2, "demo_fraction": 0.5, "semantic": False,
             "actor_warmup_steps": 0, "actor_q": "mean"}
@@ -191,7 +193,7 @@ def rl_preset(preset: str, method: str) -> RLConfig:
     if preset == "cpu":
         config = RLConfig(method=method, preset=preset, num_worlds=8, env_steps=8_000, utd=16, batch_size=256,
                           replay="features", noise_steps=4_000, offset_penalty=0.4 if method == "vital" else 0.0,
-                          log_every=10, checkpoint_every=100)
+                          offset_dims=3, log_every=10, checkpoint_every=100)
         if method == "rlpd":
             config = dataclasses.replace(config, actor_hidden=(256,) * 4, **rlpd)
         return config
