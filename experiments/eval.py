@@ -4,9 +4,13 @@ records (its training data's rate: 6 Hz for the pipeline's policies).
   python experiments/eval.py --run runs/usb/bc|runs/usb/rl --setting in_domain --episodes 50 --json FILE
       [--worlds 25] [--seed 1000] [--no-ensemble] [--video DIR]
 
-The JSON holds task, method, setting, episodes, successes, success_rate (and the episode lengths). Several
-settings are evaluated by one process (the policy loaded once) into one JSON each: --json then names them with
-{setting}, e.g. --setting in_domain scene --json runs/usb/eval/vital_{setting}.json.
+The JSON holds task, method, setting, episodes, successes, success_rate (and the episode lengths). One
+process evaluates several settings, and several runs (--run A B C with one --json each, in the same order):
+each run's policy is loaded once, each setting's rollout compiled once and shared by the runs that act
+alike (the seeds of a method), and every run and setting gets a JSON of its own: --json then names them
+with {setting}, e.g.
+  python experiments/eval.py --run runs/paper/usb/visk/seed0 runs/paper/usb/visk/seed1 --setting in_domain scene \
+      --json runs/paper/usb/eval/visk_seed0_{setting}.json runs/paper/usb/eval/visk_seed1_{setting}.json
 --video writes an mp4 per episode (the first --video-episodes; a GIF without PyAV) of the wrist view beside the
 tactile traces.
 
@@ -29,8 +33,8 @@ from vital_jax.reach.config import LOCALISERS
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run", type=Path, required=True,
-                        help="a run directory (train_bc.py or train_rl.py --out)")
+    parser.add_argument("--run", type=Path, nargs="+", required=True,
+                        help="one or more run directories (train_bc.py or train_rl.py --out), evaluated in turn")
     parser.add_argument("--setting", nargs="+", default=["in_domain"], choices=SETTING_NAMES,
                         help="one or more settings, each evaluated in turn (several: --json must contain {setting})")
     parser.add_argument("--episodes", type=int, default=50)
@@ -41,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-ensemble", action="store_true",
                         help="execute the newest chunk's first action even if the BC config ensembles (BC runs; an RL "
                              "policy's base acts as it was trained)")
-    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--json", type=Path, nargs="+", default=None,
+                        help="the result's file, one per --run ({setting} in it with several settings)")
     parser.add_argument("--video", type=Path, default=None, help="write videos (mp4) of a few episodes here")
     parser.add_argument("--video-episodes", type=int, default=3)
     parser.add_argument("--reach", default=None, choices=LOCALISERS,
@@ -56,6 +61,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def evaluate_setting(args, policy, setting: str, worlds: int, log) -> tuple[dict, list]:
+    """One run's policy in one setting: (the JSON's summary, the recorded episodes for videos)."""
+    from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
+    from vital_jax.reach.execute import evaluate_reach
+
+    if args.reach:
+        options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
+                   "learned": {"learned_dir": args.localiser},
+                   "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url,
+                             "molmo_trust_remote_code": args.molmo_trust_remote_code}}[args.reach]
+        result = evaluate_reach(policy.task, policy.act, policy.init, policy.params, setting=setting,
+                                localiser=args.reach, episodes=args.episodes, num_worlds=worlds, seed=args.seed,
+                                config=policy_env_config(policy), **{k: v for k, v in options.items() if v is not None})
+        result.pop("groups")
+        log.info("%s %s %s, %s localiser: %d/%d successes, localisation error median %.1f mm", policy.task,
+                 policy.method, setting, args.reach, result["successes"], result["episodes"],
+                 result["localisation_error_mm"]["median"])
+        return {**result, "method": policy.method, "preset": policy.preset, "checkpoint": str(policy.run_dir)}, []
+    env = eval_env(policy.task, setting, policy_env_config(policy), worlds)
+    result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params)
+    log.info("%s %s %s: %d/%d successes", policy.task, policy.method, setting, result["successes"],
+             result["episodes"])
+    return {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": setting,
+            "episodes": result["episodes"], "successes": result["successes"],
+            "success_rate": result["success_rate"], "ensemble": policy.bc_config.ensemble and not args.no_ensemble,
+            "lengths": result["lengths"], "checkpoint": str(policy.run_dir)}, result["episodes_data"]
+
+
 def main() -> None:
     parser = build_parser()
     args = parser.parse_args()
@@ -63,56 +96,32 @@ def main() -> None:
         parser.error("--episodes must be at least 1")
     if len(set(args.setting)) != len(args.setting):
         parser.error(f"--setting {' '.join(args.setting)}: a setting named twice")
-    if len(args.setting) > 1 and args.json is not None and "{setting}" not in str(args.json):
-        parser.error(f"--json {args.json}: with several settings it must contain {{setting}}, one file each")
+    if args.json is not None and len(args.json) != len(args.run):
+        parser.error(f"--json: {len(args.json)} files for {len(args.run)} runs; give one per --run")
+    for path in args.json or ():
+        if len(args.setting) > 1 and "{setting}" not in str(path):
+            parser.error(f"--json {path}: with several settings it must contain {{setting}}, one file each")
+    if args.video is not None and len(args.run) > 1:
+        parser.error("--video: with one --run only (each run's videos would share the directory's names)")
     from vital_jax import parallel
     from vital_jax.data import write_json
-    from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
     from vital_jax.policy.load import load_policy
     from vital_jax.policy.video import write_episode_video
-    from vital_jax.reach.execute import evaluate_reach
 
     log = setup_logging()
     worlds = min(args.worlds, args.episodes)
     parallel.check_divisible("--worlds (at most --episodes)", worlds)  # the worlds split over the mesh
-    policy = load_policy(args.run, ensemble=False if args.no_ensemble else None)
-    options = {"oracle": {"sigma_px": args.sigma_px, "outlier_prob": args.outlier_prob},
-               "learned": {"learned_dir": args.localiser},
-               "molmo": {"molmo_path": args.molmo_path, "molmo_url": args.molmo_url,
-                         "molmo_trust_remote_code": args.molmo_trust_remote_code}}.get(args.reach, {})
-    for setting in args.setting:  # one after another, the policy loaded once
-        json_path = None if args.json is None else Path(str(args.json).replace("{setting}", setting))
-        if args.reach:
-            result = evaluate_reach(policy.task, policy.act, policy.init, policy.params, setting=setting,
-                                    localiser=args.reach, episodes=args.episodes,
-                                    num_worlds=worlds, seed=args.seed,
-                                    config=policy_env_config(policy),
-                                    **{k: v for k, v in options.items() if v is not None})
-            result.pop("groups")
-            summary = {**result, "method": policy.method, "preset": policy.preset,
-                       "checkpoint": str(args.run)}
-            log.info("%s %s %s, %s localiser: %d/%d successes, localisation error median %.1f mm", policy.task,
-                     policy.method, setting, args.reach, result["successes"], result["episodes"],
-                     result["localisation_error_mm"]["median"])
-            if json_path:
-                write_json(json_path, summary)
-            continue
-        env = eval_env(policy.task, setting, policy_env_config(policy), worlds)
-        result = evaluate(env, policy.act, policy.init, args.episodes, args.seed, params=policy.params)
-        summary = {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": setting,
-                   "episodes": result["episodes"], "successes": result["successes"],
-                   "success_rate": result["success_rate"], "ensemble": policy.bc_config.ensemble and not args.no_ensemble,
-                   "lengths": result["lengths"], "checkpoint": str(args.run)}
-        log.info("%s %s %s: %d/%d successes", policy.task, policy.method, setting, result["successes"],
-                 result["episodes"])
-        if json_path:
-            write_json(json_path, summary)
-            log.info("wrote %s", json_path)
-        if args.video:
-            for index, episode in enumerate(result["episodes_data"][: args.video_episodes]):
-                path = write_episode_video(args.video / f"{setting}_{index:02d}", episode, env.config.control_hz)
+    for index, run in enumerate(args.run):  # one after another, each policy loaded once
+        policy = load_policy(run, ensemble=False if args.no_ensemble else None)
+        for setting in args.setting:
+            summary, episodes = evaluate_setting(args, policy, setting, worlds, log)
+            if args.json:
+                path = Path(str(args.json[index]).replace("{setting}", setting))
+                write_json(path, summary)
                 log.info("wrote %s", path)
-
+            for number, episode in enumerate(episodes[: args.video_episodes] if args.video else ()):
+                video = write_episode_video(args.video / f"{setting}_{number:02d}", episode, policy.env["control_hz"])
+                log.info("wrote %s", video)
 
 if __name__ == "__main__":
     main()

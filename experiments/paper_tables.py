@@ -158,22 +158,26 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
                                                                  script("train_localiser", "--task", task, "--out",
                                                                         localiser)),
                             (localiser / "done",), (localiser / "done",)))
-        # One evaluation process per run and localiser: it loads the policy once and evaluates the settings
-        # whose results are missing one after another (the cells two tables share are evaluated once).
+        # One evaluation process per method and localiser: it loads each seed's policy once and evaluates the
+        # settings whose results are missing, each setting's rollout compiled once for all the seeds (the
+        # cells two tables share are evaluated once).
         groups: dict[tuple[str, str | None], list[str]] = {}
         for _, _, method, setting, reach in sorted({c for c in needed if c[1] == task}, key=str):
-            groups.setdefault((method, reach), []).append(setting)
+            if setting not in groups.setdefault((method, reach), []):
+                groups[(method, reach)].append(setting)
         for (method, reach), settings in sorted(groups.items(), key=str):
-            for seed in seeds:
-                paths = {s: eval_path(out, task, method, seed, s, reach) for s in settings}
-                todo = [s for s, path in paths.items() if not path.exists()] or settings
-                extra = ("--reach", reach) + (("--localiser", root / "localiser") if reach == "learned" else ())
-                template = eval_path(out, task, method, seed, "{setting}", reach)
-                jobs.append(Job(f"{task}: eval {method} seed {seed} {' '.join(todo)}{' ' + reach if reach else ''}",
-                                "eval_far" if reach else "eval",
-                                (script("eval", "--run", root / method / f"seed{seed}", "--setting", *todo,
-                                        "--episodes", episodes, "--json", template, *(extra if reach else ())),),
-                                tuple(paths.values())))
+            paths = {(seed, s): eval_path(out, task, method, seed, s, reach) for seed in seeds for s in settings}
+            missing = [key for key, path in paths.items() if not path.exists()] or list(paths)
+            todo_seeds = sorted({seed for seed, _ in missing})
+            todo = [s for s in settings if any(setting == s for _, setting in missing)]
+            extra = ("--reach", reach) + (("--localiser", root / "localiser") if reach == "learned" else ())
+            jobs.append(Job(f"{task}: eval {method} seeds {' '.join(map(str, todo_seeds))} {' '.join(todo)}"
+                            f"{' ' + reach if reach else ''}", "eval_far" if reach else "eval",
+                            (script("eval", "--run", *(root / method / f"seed{seed}" for seed in todo_seeds),
+                                    "--setting", *todo, "--episodes", episodes, "--json",
+                                    *(eval_path(out, task, method, seed, "{setting}", reach) for seed in todo_seeds),
+                                    *(extra if reach else ())),),
+                            tuple(paths.values())))
     return jobs
 
 

@@ -198,6 +198,30 @@ def test_seeds_trained_in_one_program_equal_each_seed_trained_alone(data_dir, tm
             # so rounding in a near-zero gradient shows up to ~1e-6; a different update would be ~1e-4 off.
             np.testing.assert_allclose(saved, reference, rtol=1e-4, atol=1e-5)
     assert _losses(runs / "seed0") != _losses(runs / "seed1")
+    check_seeds_act_alike(runs / "seed0", runs / "seed1")
+
+
+def check_seeds_act_alike(first: Path, second: Path) -> None:
+    """Two seeds of a method load as the same actor functions (so an evaluation compiles each setting's rollout
+    once for both: `eval.py --run A B`), and that shared actor, given the second seed's parameters, acts as
+    an actor built from the second seed's own config alone."""
+    from vital_jax.policy.ensemble import DEFAULT_M
+    from vital_jax.policy.evaluate import eval_env, policy_env_config
+    from vital_jax.policy.load import load_policy
+    from vital_jax.policy.visuotactile import _bc_actor
+
+    policies = [load_policy(run) for run in (first, second)]
+    assert policies[0].bc_config != policies[1].bc_config  # they differ by their seeds
+    assert policies[0].act is policies[1].act and policies[0].init is policies[1].init
+    config = policy_env_config(policies[1])
+    assert eval_env("pick", "in_domain", config, 2) is eval_env("pick", "in_domain", policy_env_config(policies[0]), 2)
+    own, own_init = _bc_actor.__wrapped__(policies[1].bc_config, DEFAULT_M)  # uncached: the seed's whole config
+    size = config.image_size
+    observation = {"wrist_rgb": np.random.default_rng(0).integers(0, 255, (size, size, 3), np.uint8),
+                   "tactile": np.linspace(-40, 40, 15, dtype=np.float32), "touch": np.zeros(4, np.float32)}
+    shared = jax.jit(policies[0].act)(policies[1].params, observation, policies[0].init(None))[0]
+    alone = jax.jit(own)(policies[1].params, observation, own_init(None))[0]
+    np.testing.assert_array_equal(shared, alone)
 
 
 # The tiny network of `tiny` as train_bc.py overrides of the cpu preset.

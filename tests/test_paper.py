@@ -26,23 +26,37 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     assert command[command.index("--bc") + 1] == str(tmp_path / "usb" / "baku" / "seed1")  # no touch anywhere
     assert command[command.index("--method") + 1] == "vital" and "seed=1" in command
     evals = [j for j in jobs if j.kind == "eval"]
-    # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each: one process per run (6 methods x 2 seeds)
-    # evaluating its settings, every one after the runs it reads.
-    assert len(evals) == 12 and sum(len(j.outputs) for j in evals) == 16
+    # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each: one process per method (6 of them) for its
+    # seeds and settings, every one after the runs it reads.
+    assert len(evals) == 6 and sum(len(j.outputs) for j in evals) == 16
     assert all(names.index(j.name) > names.index("usb: visual_residual seed 1") for j in evals)
     assert all(o.parent == tmp_path / "usb" / "eval" for j in evals for o in j.outputs)
-    baku = next(j for j in evals if j.name.startswith("usb: eval baku seed 0"))
-    command = baku.commands[0]
-    assert command[command.index("--setting") + 1:command.index("--episodes")] == ("in_domain", "spatial_scene")
-    assert command[command.index("--json") + 1] == str(tmp_path / "usb" / "eval" / "baku_seed0_{setting}.json")
-    baku.outputs[0].parent.mkdir(parents=True)
-    baku.outputs[0].write_text("{}")  # in_domain done: the plan made again evaluates spatial_scene alone
-    again = next(j for j in paper_tables.plan(tmp_path, ["usb"], [0, 1], [4], "cpu", 50)
-                 if j.name.startswith("usb: eval baku seed 0"))
-    command = again.commands[0]
-    assert command[command.index("--setting") + 1:command.index("--episodes")] == ("spatial_scene",)
-    assert again.outputs == baku.outputs and not again.done()
+
+    def baku_eval():
+        job = next(j for j in paper_tables.plan(tmp_path, ["usb"], [0, 1], [4], "cpu", 50)
+                   if j.name.startswith("usb: eval baku seeds"))
+        return job, {flag: arguments(job.commands[0], flag) for flag in ("--run", "--setting", "--json")}
+
+    job, args = baku_eval()
+    assert args["--run"] == [str(tmp_path / "usb" / "baku" / f"seed{s}") for s in (0, 1)]
+    assert args["--setting"] == ["in_domain", "spatial_scene"]
+    assert args["--json"] == [str(tmp_path / "usb" / "eval" / f"baku_seed{s}_{{setting}}.json") for s in (0, 1)]
+    job.outputs[0].parent.mkdir(parents=True)
+    for path in job.outputs:  # seed 0 done: the plan made again evaluates seed 1 alone
+        if "seed0" in path.name:
+            path.write_text("{}")
+    again, args = baku_eval()
+    assert args["--run"] == [str(tmp_path / "usb" / "baku" / "seed1")] and again.outputs == job.outputs
+    (tmp_path / "usb" / "eval" / "baku_seed1_in_domain.json").write_text("{}")  # then spatial_scene alone
+    again, args = baku_eval()
+    assert args["--setting"] == ["spatial_scene"] and not again.done()
     assert {j.kind for j in paper_tables.plan(tmp_path, ["card"], [0], [5], "cpu", 10)} >= {"localiser", "eval_far"}
+
+
+def arguments(command, flag: str) -> list[str]:
+    """The values of `flag` in a command: the words after it up to the next flag."""
+    words = list(command[command.index(flag) + 1:])
+    return words[:next((i for i, w in enumerate(words) if w.startswith("--")), len(words))]
 
 
 def fake_run(calls, fail=None):
@@ -52,12 +66,12 @@ def fake_run(calls, fail=None):
         calls.append(command)
         if fail and fail in command:
             return subprocess.CompletedProcess(command, 3)
-        if "--json" in command:  # eval.py: one file per setting
-            template = command[command.index("--json") + 1]
-            for setting in command[command.index("--setting") + 1:command.index("--episodes")]:
-                path = Path(template.replace("{setting}", setting))
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(json.dumps({"episodes": 10, "successes": 6}))
+        if "--json" in command:  # eval.py: one file per run and setting
+            for template in arguments(command, "--json"):
+                for setting in arguments(command, "--setting"):
+                    path = Path(template.replace("{setting}", setting))
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    path.write_text(json.dumps({"episodes": 10, "successes": 6}))
         if any(c.endswith("subsample.py") for c in command):
             out = Path(command[command.index("--out") + 1])
             out.mkdir(parents=True, exist_ok=True)
@@ -117,12 +131,16 @@ def test_tables_and_claims_read_the_records():
     assert "| BAKU + semantic aug. | paper 4.7/10 · ours not run | paper 2.3/10 · ours not run |" in text
 
 
-def test_eval_of_several_settings_needs_a_json_name_for_each():
-    """eval.py evaluates several settings in one process (the sweep's eval jobs), one JSON each: a --json
-    without {setting} would write them all to one file, and is refused before any work."""
+def test_eval_of_several_runs_and_settings_needs_a_json_name_for_each():
+    """eval.py evaluates several runs and settings in one process (the sweep's eval jobs), one JSON each: a
+    --json without {setting}, or fewer files than runs, would write several results to one file, and is
+    refused before any work."""
     command = [sys.executable, str(Path(paper_tables.__file__).with_name("eval.py")), "--run", "nowhere",
                "--setting", "in_domain", "scene"]
     done = subprocess.run(command + ["--json", "out.json"], capture_output=True, text=True)
     assert done.returncode == 2 and "--json out.json: with several settings it must contain {setting}" in done.stderr
     done = subprocess.run(command[:-1] + ["in_domain"], capture_output=True, text=True)
     assert done.returncode == 2 and "a setting named twice" in done.stderr
+    runs = command[:3] + ["a", "b"] + command[4:]  # two runs, one --json: whose would it be?
+    done = subprocess.run(runs + ["--json", "a_{setting}.json"], capture_output=True, text=True)
+    assert done.returncode == 2 and "--json: 1 files for 2 runs; give one per --run" in done.stderr

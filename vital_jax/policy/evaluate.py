@@ -4,6 +4,7 @@ the device mesh by `Batched`: each device steps its own worlds; the parameters r
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 
@@ -14,8 +15,11 @@ from vital_jax.envs.rollout import jit_rollout, split_episodes
 from vital_jax.policy.load import LoadedPolicy
 
 
+@functools.cache
 def eval_env(task: str, setting: str, config: EnvConfig, num_worlds: int) -> Batched:
-    """The batched env of `task` in `setting` under `config` (a run's recorded EnvConfig)."""
+    """The batched env of `task` in `setting` under `config` (a run's recorded EnvConfig). The same object
+    for the same arguments: a compiled rollout takes its env as a static argument, so the runs a process
+    evaluates in one setting (seeds of a method, or a trainer's repeated evaluations) share it."""
     return Batched(registry.load(task, config, num_worlds, setting))
 
 

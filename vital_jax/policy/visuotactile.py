@@ -22,16 +22,25 @@ def bc_chunk(config: bc.BCConfig, params, normaliser: Normaliser, obs: dict) -> 
                              obs["touch"][None, None])[0]
 
 
-@functools.cache  # the same functions for the same config: one compiled rollout per config
 def bc_actor(config: bc.BCConfig, ensemble: bool | None = None, m: float = DEFAULT_M):
     """Returns (act, init_policy) for `vital_jax.envs.rollout` with params = (network params, Normaliser):
     act(params, obs, EnsembleState) -> (action, state). `ensemble`: temporal ensembling on or off (default:
-    the config's `ensemble`)."""
-    ensemble = config.ensemble if ensemble is None else ensemble
+    the config's `ensemble`).
 
+    The same functions for every config that acts alike: acting reads the method, the model and how the
+    chunks are used, not the seed or the training schedule, so the seeds of a method share one compiled
+    rollout per setting (`eval.py --run A B C` compiles each setting once)."""
+    ensemble = config.ensemble if ensemble is None else ensemble
+    acting = bc.BCConfig(method=config.method, preset=config.preset, model=config.model, augment=config.augment,
+                         ensemble=ensemble)
+    return _bc_actor(acting, m)
+
+
+@functools.cache
+def _bc_actor(config: bc.BCConfig, m: float):
     def act(params, obs: dict, state: EnsembleState):
         network, normaliser = params
-        return temporal_ensemble(state, bc_chunk(config, network, normaliser, obs), m=m, enabled=ensemble)
+        return temporal_ensemble(state, bc_chunk(config, network, normaliser, obs), m=m, enabled=config.ensemble)
 
     def init_policy(rng: jax.Array) -> EnsembleState:
         del rng  # the BC policy is deterministic
