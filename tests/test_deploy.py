@@ -186,6 +186,14 @@ def test_the_actors_act_as_the_config_ensembles(run, policy, episode):
     zero = residual.init(jax.random.PRNGKey(5), rl_config, 2 * config.model.hidden, config.model.action_dim).actor
     frozen = make_frozen(config, rl_config, params, normaliser)  # a fresh residual is zero: the base acts
     np.testing.assert_allclose(actions(residual_actor(config), (zero, frozen)), first, atol=1e-5)
+    # Another seed of the same configs is the same program: the same actor functions and a Frozen of the same
+    # static structure (a jit traces once for both); another value of a real field is another program.
+    seeded = [dataclasses.replace(c, seed=7) for c in (config, rl_config)]
+    assert jax.tree.structure(make_frozen(*seeded, params, normaliser)) == jax.tree.structure(frozen)
+    assert residual_actor(seeded[0]) is residual_actor(config) and bc_actor(seeded[0]) is bc_actor(config)
+    other = dataclasses.replace(rl_config, actor_lr=3e-4)
+    assert jax.tree.structure(make_frozen(config, other, params, normaliser)) != jax.tree.structure(frozen)
+    assert bc_actor(dataclasses.replace(config, ensemble=True)) is not bc_actor(config)
 
 
 def test_baseline_is_the_simulators_median(policy):

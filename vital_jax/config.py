@@ -33,6 +33,13 @@ def from_dict(cls, values: dict):
     return cls(**kwargs)
 
 
+def without_seed(config):
+    """`config` with its seed at 0: the config as a compiled program sees it. A seed only picks random numbers,
+    which reach the programs as rng arguments, so runs that differ only in their seeds (a sweep's) can share
+    the functions and static arguments that are keyed on their configs, and with them one compilation."""
+    return dataclasses.replace(config, seed=0)
+
+
 def check_fields(config, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = (),
                  fractions: tuple[str, ...] = ()) -> None:
     """Raises ValueError naming the field when a float field of `config` is NaN or infinite, a `positive` one

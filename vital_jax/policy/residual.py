@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from vital_jax import config as config_io
 from vital_jax.agents import bc, residual
 from vital_jax.data import Normaliser
 from vital_jax.models import BCPolicy
@@ -45,10 +46,13 @@ class Frozen(struct.PyTreeNode):
 
 def make_frozen(bc_config: bc.BCConfig, rl_config: residual.RLConfig, bc_params, normaliser: Normaliser) -> Frozen:
     """The frozen base of a BC run for an RL run of `rl_config`: offset_scale = offset_fraction x the data's
-    largest absolute action (vital), or that whole range (rlpd)."""
+    largest absolute action (vital), or that whole range (rlpd). Its static configs carry no seeds
+    (`config_io.without_seed`: the seeds reach the programs as rng), so the seeds of a method share compiled
+    programs."""
     action_scale = jnp.maximum(jnp.asarray(normaliser.action_max_abs, jnp.float32), 1e-6)
     fraction = rl_config.offset_fraction if rl_config.method == "vital" else 1.0
-    return Frozen(bc_config, rl_config, bc_params, normaliser, action_scale, fraction * action_scale)
+    return Frozen(config_io.without_seed(bc_config), config_io.without_seed(rl_config), bc_params, normaliser,
+                  action_scale, fraction * action_scale)
 
 
 def encode(frozen: Frozen, wrist_rgb, tactile, touch, relevance=None, key=None, semantic: bool = True) -> jax.Array:
@@ -91,10 +95,15 @@ def base_actions(frozen: Frozen, features, ensemble: EnsembleState, m: float = D
     return jax.vmap(functools.partial(temporal_ensemble, m=m, enabled=frozen.bc_config.ensemble))(ensemble, chunks)
 
 
-@functools.cache  # the same functions for the same config: one compiled rollout per run
 def residual_actor(bc_config: bc.BCConfig):
     """(act, init_policy) for `vital_jax.envs.rollout` with params = (actor params, Frozen of `bc_config`):
-    the final policy base + residual, deterministic."""
+    the final policy base + residual, deterministic. The same functions for every seed of a config
+    (`config_io.without_seed`): one compiled rollout per setting for the seeds of a method."""
+    return _residual_actor(config_io.without_seed(bc_config))
+
+
+@functools.cache
+def _residual_actor(bc_config: bc.BCConfig):
 
     def act(params, obs: dict, state: EnsembleState):
         actor_params, frozen = params

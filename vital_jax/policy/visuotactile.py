@@ -6,10 +6,12 @@ the deploy bridge, so deployment cannot drift from evaluation.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
 
+from vital_jax import config as config_io
 from vital_jax.agents import bc
 from vital_jax.data import Normaliser
 from vital_jax.policy.ensemble import DEFAULT_M, EnsembleState, ensemble_init, temporal_ensemble
@@ -27,13 +29,10 @@ def bc_actor(config: bc.BCConfig, ensemble: bool | None = None, m: float = DEFAU
     act(params, obs, EnsembleState) -> (action, state). `ensemble`: temporal ensembling on or off (default:
     the config's `ensemble`).
 
-    The same functions for every config that acts alike: acting reads the method, the model and how the
-    chunks are used, not the seed or the training schedule, so the seeds of a method share one compiled
-    rollout per setting (`eval.py --run A B C` compiles each setting once)."""
+    The same functions for every seed of a config (`config_io.without_seed`), so the seeds of a method share
+    one compiled rollout per setting (`eval.py --run A B C` compiles each setting once)."""
     ensemble = config.ensemble if ensemble is None else ensemble
-    acting = bc.BCConfig(method=config.method, preset=config.preset, model=config.model, augment=config.augment,
-                         ensemble=ensemble)
-    return _bc_actor(acting, m)
+    return _bc_actor(dataclasses.replace(config_io.without_seed(config), ensemble=ensemble), m)
 
 
 @functools.cache
