@@ -283,7 +283,26 @@ def markdown(rows: list[dict], tables, tasks) -> str:
                 lines.append(f"| {NAMES[method]} | " + " | ".join(cells_) + " |")
             lines.append("")
     lines += ["## The paper's four claims", ""] + [f"- {c}" for c in claims(rows)] + [""]
+    lines += ["## Residual RL against its base policy, per seed (in_domain)", "",
+              "The tables issue's item 5 asks for the residual to end at or above its base in every seed.", ""]
+    lines += [f"- {line}" for line in against_base(rows)] + [""]
     return "\n".join(lines)
+
+
+def against_base(rows: list[dict]) -> list[str]:
+    """Per task and seed: each residual method's in-domain rate minus its base BC's (RL_BASE), in points."""
+    out = []
+    for method in ("vital", "visual_residual"):
+        for task in sorted({r["task"] for r in rows}):
+            gaps = []
+            for seed in sorted({r["seed"] for r in rows}):
+                ours = rate(rows, task=task, method=method, setting="in_domain", seed=seed)
+                base = rate(rows, task=task, method=RL_BASE[method], setting="in_domain", seed=seed)
+                if ours is not None and base is not None:
+                    gaps.append(f"seed {seed} {100 * ours:.0f}% vs {100 * base:.0f}% ({100 * (ours - base):+.0f})")
+            if gaps:
+                out.append(f"{NAMES[method]} on {NAMES[RL_BASE[method]]}, {task}: " + ", ".join(gaps))
+    return out or ["not measured yet"]
 
 
 def verdict(gaps: list[float], held: float, mixed: float) -> str:
@@ -336,8 +355,27 @@ def claims(rows: list[dict]) -> list[str]:
     return out
 
 
+CURVE_WINDOW = 20  # metrics records (of 10 iterations each in the cpu preset) per point of the online curves
+
+
+def windowed_success(records_: list[dict], window: int = CURVE_WINDOW) -> tuple[list[int], list[float]]:
+    """(env steps, online success rate) of an RL run's metrics: the episodes that ended in the last `window`
+    records, pooled (a record's own rate rests on the 0-3 episodes that ended in it); points from the first
+    full window on."""
+    steps, rates = [], []
+    for end in range(window, len(records_) + 1):
+        chunk = records_[end - window:end]
+        episodes = sum(r["episodes"] for r in chunk)
+        if episodes:
+            steps.append(chunk[-1]["env_steps"])
+            rates.append(sum(r["episodes"] * r["success_rate"] for r in chunk) / episodes)
+    return steps, rates
+
+
 def curves(out: Path, tasks, seeds, path: Path) -> bool:
-    """Online success rate per seed of ViTaL and RLPD (from their metrics.jsonl); False if none ran yet."""
+    """Online success rate per seed of ViTaL and RLPD (from their metrics.jsonl, pooled over windows of
+    episodes: `windowed_success`), beside each seed's base policy, ViTaL-BC, evaluated in-domain (dashed;
+    the online episodes explore, the evaluation does not); False if no RL run has metrics yet."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -346,15 +384,22 @@ def curves(out: Path, tasks, seeds, path: Path) -> bool:
     runs = [r for r in runs if r[3].exists()]
     if not runs:
         return False
-    figure, axes = plt.subplots(1, len({r[0] for r in runs}), figsize=(5 * len({r[0] for r in runs}), 3.5),
-                                squeeze=False)
-    for axis, task in zip(axes[0], sorted({r[0] for r in runs})):
+    shown = sorted({r[0] for r in runs})
+    figure, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 3.5), squeeze=False)
+    for axis, task in zip(axes[0], shown):
         for _, method, seed, metrics in [r for r in runs if r[0] == task]:
             records_ = [json.loads(line) for line in metrics.read_text().splitlines()]
-            axis.plot([r["env_steps"] for r in records_], [r["success_rate"] for r in records_],
-                      color="C0" if method == "vital" else "C1", alpha=0.5 + 0.15 * seed,
-                      label=f"{NAMES[method]} seed {seed}")
-        axis.set(title=task, xlabel="environment steps", ylabel="online success rate", ylim=(0, 1))
+            records_ = [r for r in records_ if "success_rate" in r]
+            axis.plot(*windowed_success(records_), color="C0" if method == "vital" else "C1",
+                      alpha=0.5 + 0.15 * seed, label=f"{NAMES[method]} seed {seed}")
+        for seed in seeds:
+            base = eval_path(out, task, "vital_bc", seed, "in_domain", None)
+            if base.exists():
+                result = json.loads(base.read_text())
+                axis.axhline(result["successes"] / result["episodes"], color="C2", linestyle="--",
+                             alpha=0.5 + 0.15 * seed, label=f"ViTaL-BC seed {seed}, evaluated")
+        axis.set(title=task, xlabel="environment steps",
+                 ylabel=f"online success (last {CURVE_WINDOW * 10} iterations)", ylim=(0, 1))
         axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=100)

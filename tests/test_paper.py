@@ -144,3 +144,17 @@ def test_eval_of_several_runs_and_settings_needs_a_json_name_for_each():
     runs = command[:3] + ["a", "b"] + command[4:]  # two runs, one --json: whose would it be?
     done = subprocess.run(runs + ["--json", "a_{setting}.json"], capture_output=True, text=True)
     assert done.returncode == 2 and "--json: 1 files for 2 runs; give one per --run" in done.stderr
+
+
+def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_their_base():
+    records = [{"env_steps": 80 * (i + 1), "episodes": e, "success_rate": r}
+               for i, (e, r) in enumerate([(0, 0.0), (2, 0.5), (1, 1.0), (0, 0.0), (3, 0.0)])]
+    steps, rates = paper_tables.windowed_success(records, window=2)
+    # windows (0,1): 1 of 2; (1,2): 2 of 3; (2,3): 1 of 1; (3,4): 0 of 3
+    assert steps == [160, 240, 320, 400] and rates == pytest.approx([0.5, 2 / 3, 1.0, 0.0])
+    assert paper_tables.windowed_success([{"env_steps": 80, "episodes": 0, "success_rate": 0.0}] * 3, 2) == ([], [])
+    rows = [{"table": 1, "task": "usb", "method": m, "setting": "in_domain", "reach": None, "seed": s,
+             "episodes": 50, "successes": n} for m, s, n in [("vital", 0, 15), ("vital_bc", 0, 10), ("vital", 1, 4),
+                                                              ("vital_bc", 1, 6), ("baku", 0, 10)]]
+    assert paper_tables.against_base(rows) == [
+        "ViTaL on ViTaL-BC, usb: seed 0 30% vs 20% (+10), seed 1 8% vs 12% (-4)"]
