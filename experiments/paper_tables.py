@@ -145,12 +145,14 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
                                     demos, "--out", root / method, "--seeds", *(todo or seeds),
                                     "--set", "eval_every=0"),), markers, markers))
         for method in [m for m in ("vital", "visual_residual", "rlpd") if m in methods]:
-            for seed in seeds:
-                run = root / method / f"seed{seed}"
-                jobs.append(Job(f"{task}: {method} seed {seed}", "rlpd" if method == "rlpd" else "rl",
-                                (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
-                                        "--preset", preset, "--bc", root / RL_BASE[method] / f"seed{seed}",
-                                        "--out", run, "--set", f"seed={seed}"),), (run / "done",), (run / "done",)))
+            # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compile.
+            todo = [s for s in seeds if not (root / method / f"seed{s}" / "done").exists()]
+            markers = tuple(root / method / f"seed{s}" / "done" for s in seeds)
+            jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}",
+                            "rlpd" if method == "rlpd" else "rl",
+                            (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
+                                    "--preset", preset, "--bc", root / RL_BASE[method], "--out", root / method,
+                                    "--seeds", *(todo or seeds)),), markers, markers))
         if any(c[4] == "learned" for c in needed if c[1] == task):
             localiser = root / "localiser"
             # train_localiser.py does not resume (5 minutes): a killed one starts over.

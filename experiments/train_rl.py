@@ -6,6 +6,11 @@
 Writes RUN/config.json, RUN/stats.json (the BC run's), RUN/metrics.jsonl and RUN/checkpoints/ (networks,
 optimisers, replay buffer, counters, rng). Run the same command again after an interruption and it
 resumes from the last checkpoint (the worlds start fresh episodes; the learner continues where it was).
+
+Seeds one after another in one process, each on its own BC seed, sharing the compiled iteration and
+evaluation programs (seeds do not enter programs: `config_io.without_seed`):
+  python experiments/train_rl.py --task usb --method vital --bc runs/usb/vital_bc --out runs/usb/vital --seeds 0 1 2
+reads the BC runs BC/seed{S} (train_bc.py --seeds) and writes OUT/seed{S}, each the run `--set seed=S` would be.
 """
 
 from __future__ import annotations
@@ -31,20 +36,36 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--bc", type=Path, required=True, help="the BC run directory (train_bc.py --out)")
     parser.add_argument("--data", type=Path, default=None, help="demonstrations for RLPD (default: the BC data)")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="train these seeds in turn: BC/seed{S} -> OUT/seed{S} (instead of --set seed=S)")
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides (fields below)")
     add_distributed_arguments(parser)
     return parser
 
 
 def main() -> None:
-    args = build_parser().parse_args()
+    parser = build_parser()
+    args = parser.parse_args()
+    if args.seeds is not None:
+        if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
+            parser.error(f"--seeds {' '.join(map(str, args.seeds))}: give distinct, non-negative seeds")
+        if any(assignment.split("=")[0] == "seed" for assignment in args.set):
+            parser.error("--seeds and --set seed=...: give one of them")
+        missing = [str(args.bc / f"seed{s}") for s in args.seeds if not (args.bc / f"seed{s}" / "config.json").is_file()]
+        if missing:
+            parser.error(f"--seeds: no BC run at {', '.join(missing)} (train_bc.py --seeds writes BC/seed{{S}})")
+    import dataclasses
+
     from vital_jax.train import train_rl
 
     start_processes(args)
     log = setup_logging()
     config = config_io.override(rl_preset(args.preset, args.method), args.set)
-    train_rl(config, args.task, args.bc, args.out, args.data)
-    log.info("wrote %s", args.out)
+    runs = ([(config, args.bc, args.out)] if args.seeds is None else
+            [(dataclasses.replace(config, seed=s), args.bc / f"seed{s}", args.out / f"seed{s}") for s in args.seeds])
+    for run_config, bc_dir, out in runs:
+        train_rl(run_config, args.task, bc_dir, out, args.data)
+        log.info("wrote %s", out)
 
 
 if __name__ == "__main__":

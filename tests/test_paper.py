@@ -21,15 +21,16 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     assert names[:5] == ["usb: demonstrations", "usb: baku seeds 0 1", "usb: visk seeds 0 1",
                          "usb: vital_bc seeds 0 1", "usb: baku_semantic seeds 0 1"]
     assert "usb: rlpd seed 0" not in names and "usb: localiser" not in names  # Table 4 needs neither
-    visual = next(j for j in jobs if j.name == "usb: visual_residual seed 1")
+    visual = next(j for j in jobs if j.name == "usb: visual_residual seeds 0 1")  # both in one process
     command = visual.commands[0]
-    assert command[command.index("--bc") + 1] == str(tmp_path / "usb" / "baku" / "seed1")  # no touch anywhere
-    assert command[command.index("--method") + 1] == "vital" and "seed=1" in command
+    assert arguments(command, "--bc") == [str(tmp_path / "usb" / "baku")]  # its seeds' bases: no touch anywhere
+    assert arguments(command, "--method") == ["vital"] and arguments(command, "--seeds") == ["0", "1"]
+    assert visual.markers == tuple(tmp_path / "usb" / "visual_residual" / f"seed{s}" / "done" for s in (0, 1))
     evals = [j for j in jobs if j.kind == "eval"]
     # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each: one process per method (6 of them) for its
     # seeds and settings, every one after the runs it reads.
     assert len(evals) == 6 and sum(len(j.outputs) for j in evals) == 16
-    assert all(names.index(j.name) > names.index("usb: visual_residual seed 1") for j in evals)
+    assert all(names.index(j.name) > names.index("usb: visual_residual seeds 0 1") for j in evals)
     assert all(o.parent == tmp_path / "usb" / "eval" for j in evals for o in j.outputs)
 
     def baku_eval():
@@ -84,7 +85,7 @@ def test_execution_resumes_skipping_what_is_done_and_names_a_failure(tmp_path):
     log = setup_logging()
     jobs = paper_tables.plan(tmp_path, ["pick"], [0], [1], "cpu", 10)
     calls = []
-    with pytest.raises(SystemExit, match=r"pick: vital seed 0: exit status 3; its output: .*pick_vital_seed_0\.log"):
+    with pytest.raises(SystemExit, match=r"pick: vital seeds 0: exit status 3; its output: .*pick_vital_seeds_0\.log"):
         paper_tables.execute(jobs, tmp_path / "logs", log, fake_run(calls, fail="--bc"))
     ran = len(calls)
     assert (tmp_path / "pick" / "vital_bc" / "seed0" / "done").exists()
@@ -158,3 +159,17 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
                                                               ("vital_bc", 1, 6), ("baku", 0, 10)]]
     assert paper_tables.against_base(rows) == [
         "ViTaL on ViTaL-BC, usb: seed 0 30% vs 20% (+10), seed 1 8% vs 12% (-4)"]
+
+
+def test_rl_seeds_in_one_process_are_checked_before_any_work(tmp_path):
+    """train_rl.py --seeds (the sweep's RL jobs) refuses repeated seeds, a --set seed= beside them, and a seed
+    whose BC run is missing, naming it."""
+    command = [sys.executable, str(Path(paper_tables.__file__).with_name("train_rl.py")), "--task", "usb",
+               "--bc", str(tmp_path), "--out", str(tmp_path / "rl"), "--seeds"]
+    (tmp_path / "seed0").mkdir()
+    (tmp_path / "seed0" / "config.json").write_text("{}")
+    for seeds, message in [(["0", "0"], "give distinct, non-negative seeds"),
+                           (["0", "--set", "seed=1"], "--seeds and --set seed=...: give one of them"),
+                           (["0", "1"], f"--seeds: no BC run at {tmp_path / 'seed1'}")]:
+        done = subprocess.run(command + seeds, capture_output=True, text=True)
+        assert done.returncode == 2 and message in done.stderr, (seeds, done.stderr)

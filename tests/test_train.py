@@ -25,6 +25,7 @@ from vital_jax.data.sim import episode_from_rollout, sim_metadata
 from vital_jax.deploy import Policy
 from vital_jax.deploy.export import export_run
 from vital_jax.envs import env_preset
+from vital_jax.envs.rollout import jit_rollout
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy
 from vital_jax.runs import Checkpointer
@@ -125,6 +126,21 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     moved = jax.tree.map(lambda a, b: not np.array_equal(a, b), critic_before, jax.device_get(learner[0].critic))
     assert all(jax.tree.leaves(moved)), "warm-up is 2 transitions: the critics learn in the first iteration"
     assert int(learner[0].updates) == frozen.rl_config.utd
+
+
+def test_another_seed_in_the_process_reuses_the_compiled_programs(runs, tmp_path):
+    """Seeds do not enter programs (`config_io.without_seed`): seed 1 of the fixture's run, trained in this
+    process after it (as `train_rl.py --seeds` trains them), compiles no new iteration and no new validation
+    rollout, and is another run: its own initial networks, exploration and worlds."""
+    compiled, rollouts = online.iteration._cache_size(), jit_rollout._cache_size()
+    train_rl(dataclasses.replace(runs.rl_config, seed=1), "pick", runs.root / "bc", tmp_path / "seed1")
+    assert (online.iteration._cache_size(), jit_rollout._cache_size()) == (compiled, rollouts)
+    # Iterations 1-8, which the fixture's seed 0 ran before its kill, from the same worlds' config:
+    # the same losses would mean the seed never reached the programs.
+    losses = [{r["iteration"]: r["critic_loss"] for r in map(json.loads, (d / "metrics.jsonl").read_text().splitlines())
+               if "critic_loss" in r and r["iteration"] <= runs.seam} for d in (runs.root / "rl", tmp_path / "seed1")]
+    assert sorted(losses[0]) == sorted(losses[1]) == list(range(1, runs.seam + 1))
+    assert not np.allclose([losses[0][i] for i in losses[0]], [losses[1][i] for i in losses[0]])
 
 
 def test_a_run_that_never_beats_its_base_keeps_the_base_as_its_policy(runs):
