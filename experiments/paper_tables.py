@@ -106,7 +106,8 @@ class Job:
 
     @property
     def estimate_s(self) -> float:
-        return ESTIMATE_S[self.kind] * max(1, len(self.outputs))  # per seed trained, per setting evaluated
+        # per seed still to train, per run and setting still to evaluate
+        return ESTIMATE_S[self.kind] * max(1, sum(not p.exists() for p in self.outputs))
 
 
 def script(name: str, *args) -> tuple[str, ...]:
