@@ -345,10 +345,12 @@ def claims(rows: list[dict]) -> list[str]:
                             rate(rows, task=t, method="visual_residual", setting="in_domain")))
     out.append(line("(2) removing touch costs about 40 points (Table 4: ViTaL minus visual BC + residual RL)",
                     found, 30, 10))
-    found = gaps(lambda t: (rate(rows, task=t, method="vital_bc", setting="spatial_scene"),
-                            rate(rows, task=t, method="visk", setting="spatial_scene")))
-    found += gaps(lambda t: (rate(rows, task=t, method="baku_semantic", setting="spatial_scene"),
-                             rate(rows, task=t, method="baku", setting="spatial_scene")))
+    found = [(f"{task} (ViSk)", g) for task, g in gaps(lambda t: (
+        rate(rows, task=t, method="vital_bc", setting="spatial_scene"),
+        rate(rows, task=t, method="visk", setting="spatial_scene")))]
+    found += [(f"{task} (BAKU)", g) for task, g in gaps(lambda t: (
+        rate(rows, task=t, method="baku_semantic", setting="spatial_scene"),
+        rate(rows, task=t, method="baku", setting="spatial_scene")))]
     out.append(line("(3) semantic augmentation is what survives scene changes (Table 4: with minus without, "
                     "ViSk then BAKU)", found, 20, 0))
     found = gaps(lambda t: (rate(rows, task=t, method="vital", setting="far", reach="learned"),

@@ -126,10 +126,13 @@ def test_tables_and_claims_read_the_records():
     claims = paper_tables.claims(rows)
     assert claims[1].startswith("(2)") and "**mixed**" in claims[1] and "usb +70" in claims[1] and "plug +0" in claims[1]
     assert "not measured yet" in claims[0] and "not measured yet" in claims[3]
+    rows += rows_for(4, "usb", "spatial_scene", {"vital_bc": (5, 5, 5), "visk": (0, 0, 0), "baku_semantic": (1, 1, 1),
+                                                 "baku": (1, 1, 1)})
+    assert "usb (ViSk) +10, usb (BAKU) +0 points" in paper_tables.claims(rows)[2]  # each comparison named
     text = paper_tables.markdown(rows, [4], ["usb", "plug"])
     assert "| method | plug | usb |" in text  # the paper's column order, only the tasks asked for
     assert "| ViTaL | paper 9/10 · ours 20% (20-20; CI 14-27; 3 seeds) | paper 9/10 · ours 80% (70-90; CI" in text
-    assert "| BAKU + semantic aug. | paper 4.7/10 · ours not run | paper 2.3/10 · ours not run |" in text
+    assert "| BAKU + semantic aug. | paper 4.7/10 · ours not run | paper 2.3/10 · ours 2% (2-2; CI" in text
 
 
 def test_eval_of_several_runs_and_settings_needs_a_json_name_for_each():
