@@ -19,6 +19,12 @@ EXPERT_HZ = 30.0
 MATMUL_SIZE, MATMUL_REPEATS = 2048, 3
 
 
+def check_seeds(parser, seeds) -> None:
+    """Refuses (parser.error) a --seeds list with a repeated or negative seed; None (not given) passes."""
+    if seeds is not None and (len(set(seeds)) != len(seeds) or min(seeds) < 0):
+        parser.error(f"--seeds {' '.join(map(str, seeds))}: give distinct, non-negative seeds")
+
+
 def add_distributed_arguments(parser) -> None:
     """--coordinator, --num-processes, --process-id: a multi-process run (`start_processes`)."""
     group = parser.add_argument_group("multi-process (one mesh over the devices of every process)")

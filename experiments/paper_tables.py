@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import setup_logging
+from common import check_seeds, setup_logging
 
 from vital_jax.data import write_json
 from vital_jax.envs.names import TASKS
@@ -124,6 +124,12 @@ def eval_path(out: Path, task: str, method: str, seed: int, setting: str, reach:
     return out / task / "eval" / f"{method}_seed{seed}_{setting}{'_' + reach if reach else ''}.json"
 
 
+def seeds_to_train(method_dir: Path, seeds) -> tuple[list[int], tuple[Path, ...]]:
+    """The seeds of a method's trainer job not finished yet, and every seed's `done` marker."""
+    markers = tuple(method_dir / f"seed{s}" / "done" for s in seeds)
+    return [s for s, marker in zip(seeds, markers) if not marker.exists()], markers
+
+
 def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Job]:
     """The jobs the chosen tables need, in an order that respects their dependencies."""
     needed = cells(tables, tasks)
@@ -138,8 +144,7 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
             script("subsample", "--data", root / "demos_30hz", "--hz", 6, "--out", demos)),
             (demos / "metadata.json",)))
         for method in bc_methods:
-            todo = [s for s in seeds if not (root / method / f"seed{s}" / "done").exists()]
-            markers = tuple(root / method / f"seed{s}" / "done" for s in seeds)
+            todo, markers = seeds_to_train(root / method, seeds)
             # No evaluations during training: the tables' own (below) are what the runs are judged by.
             jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}", "bc",
                             (script("train_bc", "--task", task, "--method", method, "--preset", preset, "--data",
@@ -147,8 +152,7 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
                                     "--set", "eval_every=0"),), markers, markers))
         for method in [m for m in ("vital", "visual_residual", "rlpd") if m in methods]:
             # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compile.
-            todo = [s for s in seeds if not (root / method / f"seed{s}" / "done").exists()]
-            markers = tuple(root / method / f"seed{s}" / "done" for s in seeds)
+            todo, markers = seeds_to_train(root / method, seeds)
             jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}",
                             "rlpd" if method == "rlpd" else "rl",
                             (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
@@ -425,9 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main() -> None:
-    args = build_parser().parse_args()
-    if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
-        raise SystemExit(f"--seeds must be distinct and non-negative, got {args.seeds}")
+    parser = build_parser()
+    args = parser.parse_args()
+    check_seeds(parser, args.seeds)
     if args.episodes < 1:
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     log = setup_logging()

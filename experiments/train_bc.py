@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import add_distributed_arguments, setup_logging, start_processes
+from common import add_distributed_arguments, check_seeds, setup_logging, start_processes
 
 from vital_jax import config as config_io
 from vital_jax.agents.config import BC_METHODS, bc_preset
@@ -45,8 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main() -> None:
     parser = build_parser()
     args = parser.parse_args()
-    if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
-        parser.error(f"--seeds {args.seeds}: the seeds must be distinct")
+    check_seeds(parser, args.seeds)
     if args.seed_batch < 1:
         parser.error(f"--seed-batch {args.seed_batch}: at least 1")
     from vital_jax.data import read_metadata

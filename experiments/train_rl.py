@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import add_distributed_arguments, setup_logging, start_processes
+from common import add_distributed_arguments, check_seeds, setup_logging, start_processes
 
 from vital_jax import config as config_io
 from vital_jax.agents.config import RL_METHODS, rl_preset
@@ -46,9 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main() -> None:
     parser = build_parser()
     args = parser.parse_args()
+    check_seeds(parser, args.seeds)
     if args.seeds is not None:
-        if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
-            parser.error(f"--seeds {' '.join(map(str, args.seeds))}: give distinct, non-negative seeds")
         if any(assignment.split("=")[0] == "seed" for assignment in args.set):
             parser.error("--seeds and --set seed=...: give one of them")
         missing = [str(args.bc / f"seed{s}") for s in args.seeds if not (args.bc / f"seed{s}" / "config.json").is_file()]
