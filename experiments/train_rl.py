@@ -7,10 +7,12 @@ Writes RUN/config.json, RUN/stats.json (the BC run's), RUN/metrics.jsonl and RUN
 optimisers, replay buffer, counters, rng). Run the same command again after an interruption and it
 resumes from the last checkpoint (the worlds start fresh episodes; the learner continues where it was).
 
-Seeds one after another in one process, each on its own BC seed, sharing the compiled iteration and
-evaluation programs (seeds do not enter programs: `config_io.without_seed`):
+Seeds in one process, each on its own BC seed:
   python experiments/train_rl.py --task usb --method vital --bc runs/usb/vital_bc --out runs/usb/vital --seeds 0 1 2
 reads the BC runs BC/seed{S} (train_bc.py --seeds) and writes OUT/seed{S}, each the run `--set seed=S` would be.
+--seed-batch of them at a time are one compiled iteration vmapped over the seeds, their worlds one batch of the
+env (default: all of them); the groups run one after another and share the compiled programs (seeds do not
+enter programs: `config_io.without_seed`).
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--data", type=Path, default=None, help="demonstrations for RLPD (default: the BC data)")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=None,
-                        help="train these seeds in turn: BC/seed{S} -> OUT/seed{S} (instead of --set seed=S)")
+                        help="train these seeds: BC/seed{S} -> OUT/seed{S} (instead of --set seed=S)")
+    parser.add_argument("--seed-batch", type=int, default=None,
+                        help="seeds trained together, vmapped (with --seeds; default: all)")
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="config overrides (fields below)")
     add_distributed_arguments(parser)
     return parser
@@ -53,17 +57,15 @@ def main() -> None:
         missing = [str(args.bc / f"seed{s}") for s in args.seeds if not (args.bc / f"seed{s}" / "config.json").is_file()]
         if missing:
             parser.error(f"--seeds: no BC run at {', '.join(missing)} (train_bc.py --seeds writes BC/seed{{S}})")
-    import dataclasses
-
+    if args.seed_batch is not None and (args.seeds is None or args.seed_batch < 1):
+        parser.error(f"--seed-batch {args.seed_batch}: at least 1, with --seeds")
     from vital_jax.train import train_rl
 
     start_processes(args)
     log = setup_logging()
     config = config_io.override(rl_preset(args.preset, args.method), args.set)
-    runs = ([(config, args.bc, args.out)] if args.seeds is None else
-            [(dataclasses.replace(config, seed=s), args.bc / f"seed{s}", args.out / f"seed{s}") for s in args.seeds])
-    for run_config, bc_dir, out in runs:
-        train_rl(run_config, args.task, bc_dir, out, args.data)
+    train_rl(config, args.task, args.bc, args.out, args.data, seeds=args.seeds, seed_batch=args.seed_batch)
+    for out in [args.out] if args.seeds is None else [args.out / f"seed{s}" for s in args.seeds]:
         log.info("wrote %s", out)
 
 

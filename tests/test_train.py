@@ -96,25 +96,28 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     frozen, config = _frozen(runs.root / "rl")
     env = rl_env("pick", config, runs.rl_config.num_worlds)
     assert env.impl == "native"  # the cpu preset's backend for pick: the compiled iteration steps MuJoCo C
-    carry = online.start(env, frozen, jax.random.PRNGKey(1))
+    frozen = online.stack([frozen])  # one seed
+    carry = online.start(env, frozen, jax.random.PRNGKey(1)[None])
     model = frozen.bc_config.model
-    rl_state = residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim, model.action_dim)
+    rl_state = online.stack([residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim,
+                                           model.action_dim)])
     capacity = runs.learner[1].data["obs"].shape[0]  # the run's: 20 iterations
     learner = (rl_state, online.empty_replay(env, frozen, carry, capacity))
     frozen, carry, learner = jax.device_put((frozen, carry, learner), jax.devices()[0])  # as train_rl commits them
     critic_before = jax.tree.map(np.asarray, rl_state.critic)
     start = jax.device_get(carry)  # the iteration donates its carry
     carry, learner, metrics = online.iteration(env, frozen, None, carry, learner, 0)
-    replay, after = jax.device_get(learner[1]), jax.device_get(carry.env)
+    replay, after = online.unstack(jax.device_get(learner[1]), 0), jax.device_get(carry.env)
     assert int(replay.size) == 1
     offset = replay.data["offset"][0]
     assert np.all(np.abs(offset) <= 1.0) and np.any(offset != 0.0)  # a zero residual plus exploration noise
-    np.testing.assert_allclose(replay.data["base"][0], start.base / np.asarray(frozen.action_scale), rtol=1e-6)
+    action_scale, offset_scale = np.asarray(frozen.action_scale[0]), np.asarray(frozen.offset_scale[0])
+    np.testing.assert_allclose(replay.data["base"][0], start.base[0] / action_scale, rtol=1e-6)
     np.testing.assert_array_equal(replay.data["reward"][0], after.reward)  # the transition is the env's step
     np.testing.assert_array_equal(replay.data["done"][0], after.done)
     # The world executed base + offset * offset_scale: its Cartesian target moved by that delta, turned from
     # the heading frame into the world by the target's yaw (a closed form, not the env's code).
-    action = start.base + offset * np.asarray(frozen.offset_scale)
+    action = start.base[0] + offset * offset_scale
     limit = np.array([config.max_speed] * 3 + [config.max_yaw_speed]) / config.control_hz
     step = np.clip(action[:, :4], -limit, limit)
     yaw = start.env.info["ee_target"][:, 3]
@@ -122,18 +125,21 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
                       np.sin(yaw) * step[:, 0] + np.cos(yaw) * step[:, 1], step[:, 2], step[:, 3]], axis=1)
     np.testing.assert_allclose(after.info["ee_target"] - start.env.info["ee_target"], world, atol=2e-7)
     assert replay.data["obs"].shape == (capacity, env.num_worlds, frozen.rl_config.feature_copies, model.feature_dim)
-    assert float(metrics["reward"]) == pytest.approx(float(np.mean(after.reward)), rel=1e-6)
+    assert float(metrics["reward"][0]) == pytest.approx(float(np.mean(after.reward)), rel=1e-6)
     moved = jax.tree.map(lambda a, b: not np.array_equal(a, b), critic_before, jax.device_get(learner[0].critic))
     assert all(jax.tree.leaves(moved)), "warm-up is 2 transitions: the critics learn in the first iteration"
-    assert int(learner[0].updates) == frozen.rl_config.utd
+    assert int(learner[0].updates[0]) == frozen.rl_config.utd
 
 
-def test_another_seed_in_the_process_reuses_the_compiled_programs(runs, tmp_path):
+def test_another_seed_in_the_process_reuses_the_compiled_programs(runs, tmp_path, caplog):
     """Seeds do not enter programs (`config_io.without_seed`): seed 1 of the fixture's run, trained in this
-    process after it (as `train_rl.py --seeds` trains them), compiles no new iteration and no new validation
-    rollout, and is another run: its own initial networks, exploration and worlds."""
+    process after it, compiles no new iteration and no new validation rollout, and is another run: its own
+    initial networks, exploration and worlds. Then seeds 2 and 1 trained together (`seeds`, item 2 of the
+    tables issue: one iteration vmapped over them, their worlds one batch of the env, seed 1 the second of
+    it): one new iteration, no new rollout, and seed 1 the run it was alone, step by step and to its last
+    checkpoint."""
     compiled, rollouts = online.iteration._cache_size(), jit_rollout._cache_size()
-    train_rl(dataclasses.replace(runs.rl_config, seed=1), "pick", runs.root / "bc", tmp_path / "seed1")
+    alone = train_rl(dataclasses.replace(runs.rl_config, seed=1), "pick", runs.root / "bc", tmp_path / "seed1")
     assert (online.iteration._cache_size(), jit_rollout._cache_size()) == (compiled, rollouts)
     # Iterations 1-8, which the fixture's seed 0 ran before its kill, from the same worlds' config:
     # the same losses would mean the seed never reached the programs.
@@ -141,6 +147,27 @@ def test_another_seed_in_the_process_reuses_the_compiled_programs(runs, tmp_path
                if "critic_loss" in r and r["iteration"] <= runs.seam} for d in (runs.root / "rl", tmp_path / "seed1")]
     assert sorted(losses[0]) == sorted(losses[1]) == list(range(1, runs.seam + 1))
     assert not np.allclose([losses[0][i] for i in losses[0]], [losses[1][i] for i in losses[0]])
+
+    bc_seeds = tmp_path / "bc"  # BC/seed{S}, as train_bc's seeds write them: here the fixture's one BC run
+    bc_seeds.mkdir()
+    for seed in (1, 2):
+        (bc_seeds / f"seed{seed}").symlink_to(runs.root / "bc", target_is_directory=True)
+    jax.config.update("jax_log_compiles", True)
+    try:
+        together = train_rl(runs.rl_config, "pick", bc_seeds, tmp_path / "together", seeds=(2, 1))
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert caplog.text.count("Compiling jit(iteration)") == 1 and jit_rollout._cache_size() == rollouts
+    # Batched over two seeds, the BC encoder's convolutions sum in another order: the losses agree to 1e-4
+    # at every iteration, but by the last step one world's contact has amplified the differences to 3e-5 in
+    # its base action and 1e-3 in its stored features (12 of 10,240 values).
+    check_same_run(tmp_path / "together" / "seed1", tmp_path / "seed1", alone, 20, atol=1e-4, features_atol=2e-3)
+    for a, b in zip(jax.tree.leaves(together[1][0].actor), jax.tree.leaves(alone[0].actor)):  # seeds' order kept
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    seed2 = [r["critic_loss"] for r in map(json.loads, (tmp_path / "together" / "seed2" / "metrics.jsonl")
+                                           .read_text().splitlines()) if "critic_loss" in r]
+    assert not np.allclose(seed2, [r["critic_loss"] for r in map(json.loads, (tmp_path / "seed1" / "metrics.jsonl")
+                                                                 .read_text().splitlines()) if "critic_loss" in r])
 
 
 def test_a_run_that_never_beats_its_base_keeps_the_base_as_its_policy(runs):
@@ -213,10 +240,12 @@ def test_rl_on_four_host_devices_equals_one_and_restores_on_one(runs, tmp_path):
     check_same_run(tmp_path / "four", tmp_path / "one", learner, 20)
 
 
-def check_same_run(run_dir: Path, reference_dir: Path, learner, iterations: int) -> None:
+def check_same_run(run_dir: Path, reference_dir: Path, learner, iterations: int, atol: float = 1e-6,
+                   features_atol: float = 1e-4) -> None:
     """The RL run at run_dir (on a mesh of several devices) is the run at reference_dir, which ended with
     `learner` (on this process's one device): the same metrics, iteration by iteration, and its last
-    checkpoint restores here, on one device, to the same trajectories in the replay and the same networks."""
+    checkpoint restores here, on one device, to the same trajectories in the replay (to `atol`; the stored
+    features to `features_atol`) and the same networks."""
     lines = [[json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()]
              for d in (run_dir, reference_dir)]
     validations = [[(r["iteration"], r["eval_success_rate"]) for r in run if "eval_success_rate" in r] for run in lines]
@@ -234,9 +263,9 @@ def check_same_run(run_dir: Path, reference_dir: Path, learner, iterations: int)
     assert all(leaf.devices() == {jax.devices()[0]} for leaf in jax.tree.leaves((restored_state, restored_replay)))
     assert int(restored_replay.size) == int(replay.size) == iterations
     for key in ("reward", "done", "base", "offset"):  # the trajectories of the worlds, step by step
-        np.testing.assert_allclose(restored_replay.data[key], replay.data[key], rtol=1e-5, atol=1e-6, err_msg=key)
+        np.testing.assert_allclose(restored_replay.data[key], replay.data[key], rtol=1e-5, atol=atol, err_msg=key)
     # The stored features: the BC encoder on each device's worlds (its convolutions summed in another order).
-    np.testing.assert_allclose(restored_replay.data["obs"], replay.data["obs"], rtol=1e-3, atol=1e-4)
+    np.testing.assert_allclose(restored_replay.data["obs"], replay.data["obs"], rtol=1e-3, atol=features_atol)
     for a, b in zip(jax.tree.leaves(restored_state), jax.tree.leaves(rl_state)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 

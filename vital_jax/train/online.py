@@ -4,6 +4,13 @@ The replay keeps either raw observations (`replay="pixels"`: augmented and encod
 paper's way) or the features of `feature_copies` augmented copies of each observation, encoded once when
 inserted (`replay="features"`, the cpu preset: re-encoding 16 x 256 augmented images per env step is far
 beyond 2 CPU cores). Both sit behind `sample_fn`, which returns feature batches for the update.
+
+Seeds: everything here runs S independent seeds at once, S >= 1 (one run is S = 1; one code path). The
+frozen bases, the learners and the replays carry a leading seed axis and the policy side is `jax.vmap`-ed
+over it; the worlds of all seeds are one batch of the env (`num_worlds` = W x S), interleaved: world w of
+seed s is the env's world w * S + s, so a device's contiguous slice of the env's worlds holds the same
+worlds of every seed, the slice the seed-major policy arrays (S, W, ...) split over the mesh put there.
+A seed's worlds, noise and updates are its own: it is the run that seed would be alone (tests/test_train.py).
 """
 
 from __future__ import annotations
@@ -26,12 +33,33 @@ from vital_jax.policy.residual import Frozen, actor_offset, base_actions, compos
 
 
 class Carry(struct.PyTreeNode):
-    """The interaction state between iterations."""
+    """The interaction state between iterations: the env's worlds (W x S, interleaved) and per seed (S, W, ...)
+    each world's policy state."""
 
     env: State
-    ensemble: EnsembleState     # per world
-    base: jnp.ndarray           # (W, A) the base action for the current observation
-    features: jnp.ndarray       # (W, F) un-augmented features of the current observation (for acting)
+    ensemble: EnsembleState     # (S, W, ...) per world
+    base: jnp.ndarray           # (S, W, A) the base action for the current observation
+    features: jnp.ndarray       # (S, W, F) un-augmented features of the current observation (for acting)
+
+
+def stack(trees: list):
+    """Independent seeds' trees (frozen bases, learners, replays) on a leading seed axis."""
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
+
+
+def unstack(tree, seed: int):
+    """Seed `seed`'s (an index on the seed axis) tree of a stacked one."""
+    return jax.tree.map(lambda leaf: leaf[seed], tree)
+
+
+def by_seed(tree, seeds: int):
+    """The env's worlds (W x S, ...) of a tree as (S, W, ...): world w of seed s is the env's world w * S + s."""
+    return jax.tree.map(lambda x: jnp.swapaxes(x.reshape((-1, seeds) + x.shape[1:]), 0, 1), tree)
+
+
+def by_world(tree):
+    """(S, W, ...) as the env's worlds (W x S, ...), the inverse of `by_seed`."""
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:]), tree)
 
 
 def stored_obs(frozen: Frozen, key, wrist_rgb, tactile, touch, relevance):
@@ -62,39 +90,57 @@ def _fresh_start(frozen: Frozen, obs: dict, num_worlds: int):
 
 
 @functools.partial(jax.jit, static_argnums=0)  # one compiled reset per env (op by op it took 7 s a call)
-def start(env, frozen: Frozen, rng) -> Carry:
-    """Resets every world and computes the first base actions."""
-    state = env.reset(jax.random.split(rng, env.num_worlds))
-    features, base, ensemble = _fresh_start(frozen, state.obs, env.num_worlds)
+def start(env, frozen: Frozen, rngs) -> Carry:
+    """Resets every world and computes the first base actions: seed s's W worlds from its key rngs[s]
+    (S keys; `frozen` stacked over the S seeds, the env's worlds W x S)."""
+    seeds = rngs.shape[0]
+    worlds = env.num_worlds // seeds
+    state = env.reset(by_world(jax.vmap(lambda k: jax.random.split(k, worlds))(rngs)))
+    features, base, ensemble = jax.vmap(lambda f, obs: _fresh_start(f, obs, worlds))(frozen, by_seed(state.obs, seeds))
     return Carry(state, ensemble, base, features)
 
 
-def interact(env, frozen: Frozen, actor_params, carry: Carry, key, std):
-    """One batched env step with exploration; returns (next carry, the transition for the replay)."""
-    k_noise, k_obs, k_next = jax.random.split(key, 3)
-    offset = actor_offset(frozen, actor_params, carry.features, carry.base)
-    offset = residual.explore(frozen.rl_config, k_noise, offset, std)
+def interact(env, frozen: Frozen, actor_params, carry: Carry, keys, std):
+    """One batched env step with exploration, the seeds' actions in one batch; returns (next carry, the
+    transitions for the seeds' replays, (S, W, ...)). keys: one per seed (S, 2)."""
+    seeds = keys.shape[0]
+    k_noise, k_obs, k_next = jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, 3))(keys), 0, 1)
+
+    def act(frozen, actor_params, features, base, key):
+        offset = residual.explore(frozen.rl_config, key, actor_offset(frozen, actor_params, features, base), std)
+        return offset, compose(frozen, base, offset)
+
+    offset, action = jax.vmap(act)(frozen, actor_params, carry.features, carry.base, k_noise)
     obs = carry.env.obs
-    state = env.step(carry.env, compose(frozen, carry.base, offset))
-    final = state.info["final_obs"]
-    final_features = encode(frozen, final["wrist_rgb"], final["tactile"], final["touch"])
-    final_base, continued = base_actions(frozen, final_features, carry.ensemble)
-    transition = {
-        "obs": stored_obs(frozen, k_obs, obs["wrist_rgb"], obs["tactile"], obs["touch"], _relevance(obs)),
-        "next_obs": stored_obs(frozen, k_next, final["wrist_rgb"], final["tactile"], final["touch"],
-                               _relevance(final)),
-        "base": carry.base / frozen.action_scale, "next_base": final_base / frozen.action_scale,
-        "offset": offset, "reward": state.reward, "terminated": state.info["terminated"], "done": state.done,
-        "success": state.metrics["success"]}
-    # Worlds that finished start a new episode: fresh ensemble, base action of the reset observation.
-    fresh_features, fresh_base, fresh = _fresh_start(frozen, state.obs, env.num_worlds)
+    state = env.step(carry.env, by_world(action))
+    step = by_seed({"obs": obs, "final": state.info["final_obs"], "reset": state.obs, "reward": state.reward,
+                    "terminated": state.info["terminated"], "done": state.done, "success": state.metrics["success"]},
+                   seeds)
 
-    def pick(new, old):
-        return jnp.where(state.done.reshape(state.done.shape + (1,) * (new.ndim - 1)), new, old)
+    def record(frozen, ensemble, base, offset, step, k_obs, k_next):
+        """One seed's transitions (W, ...) and its worlds' next policy state."""
+        obs, final = step["obs"], step["final"]
+        final_features = encode(frozen, final["wrist_rgb"], final["tactile"], final["touch"])
+        final_base, continued = base_actions(frozen, final_features, ensemble)
+        transition = {
+            "obs": stored_obs(frozen, k_obs, obs["wrist_rgb"], obs["tactile"], obs["touch"], _relevance(obs)),
+            "next_obs": stored_obs(frozen, k_next, final["wrist_rgb"], final["tactile"], final["touch"],
+                                   _relevance(final)),
+            "base": base / frozen.action_scale, "next_base": final_base / frozen.action_scale, "offset": offset,
+            **{k: step[k] for k in ("reward", "terminated", "done", "success")}}
+        # Worlds that finished start a new episode: fresh ensemble, base action of the reset observation.
+        done = step["done"]
+        fresh_features, fresh_base, fresh = _fresh_start(frozen, step["reset"], done.shape[0])
 
-    carry = Carry(state, jax.tree.map(pick, fresh, continued), pick(fresh_base, final_base),
-                  pick(fresh_features, final_features))
-    return carry, transition
+        def pick(new, old):
+            return jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
+
+        return (jax.tree.map(pick, fresh, continued), pick(fresh_base, final_base),
+                pick(fresh_features, final_features)), transition
+
+    (ensemble, base, features), transition = jax.vmap(record)(frozen, carry.ensemble, carry.base, offset, step,
+                                                              k_obs, k_next)
+    return Carry(state, ensemble, base, features), transition
 
 
 def _relevance(obs: dict) -> jax.Array:
@@ -103,7 +149,7 @@ def _relevance(obs: dict) -> jax.Array:
 
 
 def make_sample_fn(frozen: Frozen, online: Replay, demos: Replay | None):
-    """sample_fn(key) -> an n-step feature batch; with demos, `demo_fraction` of it from the demos."""
+    """sample_fn(key) -> an n-step feature batch of one seed; with demos, `demo_fraction` of it from the demos."""
     rl_config = frozen.rl_config
 
     def from_replay(key, replay, size):
@@ -128,28 +174,30 @@ def make_sample_fn(frozen: Frozen, online: Replay, demos: Replay | None):
 
 @functools.partial(jax.jit, static_argnums=0, donate_argnums=(3, 4))
 def iteration(env, frozen: Frozen, demos: Replay | None, carry: Carry, learner, transitions):
-    """One env step in every world, then `utd` critic updates and one actor update (after warm-up).
+    """One env step in every world, then in each seed `utd` critic updates and one actor update (after warm-up).
 
-    learner = (RLState, Replay); `transitions` collected before this iteration. Returns (carry, learner,
-    metrics)."""
+    frozen, demos, learner = (RLState, Replay): stacked over the seeds; `transitions` collected by each seed
+    before this iteration. Returns (carry, learner, metrics), each metric (S,)."""
     rl_config = frozen.rl_config
     rl_state, replay = learner
-    rng, k_step = jax.random.split(rl_state.rng)
+    rng, k_step = jnp.swapaxes(jax.vmap(jax.random.split)(rl_state.rng), 0, 1)
     std = residual.noise_std(rl_config, transitions)
     carry, transition = interact(env, frozen, rl_state.actor, carry, k_step, std)
-    replay = replay_insert(replay, transition)
+    replay = jax.vmap(replay_insert)(replay, transition)
     rl_state = rl_state.replace(rng=rng)
-    sample_fn = make_sample_fn(frozen, replay, demos)
-    warm = transitions + env.num_worlds >= rl_config.warmup_steps
+    warm = transitions + rl_config.num_worlds >= rl_config.warmup_steps
 
-    def learn(state):
-        return residual.update(rl_config, state, sample_fn, transitions)
+    def learn(frozen, state, replay, demos):
+        return residual.update(rl_config, state, make_sample_fn(frozen, replay, demos), transitions)
 
-    metrics_shape = jax.eval_shape(learn, rl_state)[1]
-    rl_state, metrics = jax.lax.cond(warm, learn, lambda s: (s, jax.tree.map(
+    def learn_seeds(state):
+        return jax.vmap(learn)(frozen, state, replay, demos)
+
+    metrics_shape = jax.eval_shape(learn_seeds, rl_state)[1]
+    rl_state, metrics = jax.lax.cond(warm, learn_seeds, lambda s: (s, jax.tree.map(
         lambda x: jnp.zeros(x.shape, x.dtype), metrics_shape)), rl_state)
-    metrics = {**metrics, "reward": transition["reward"].mean(), "episodes_done": transition["done"].sum(),
-               "successes": transition["success"].sum(), "noise_std": std}
+    metrics = {**metrics, "reward": transition["reward"].mean(1), "episodes_done": transition["done"].sum(1),
+               "successes": transition["success"].sum(1), "noise_std": jnp.full(carry.base.shape[:1], std)}
     # The placements of `place`, kept: the next iteration's inputs lower to this same executable.
     carry, (rl_state, replay) = jax.lax.with_sharding_constraint((carry, (rl_state, replay)),
                                                                  _placements(carry, (rl_state, replay)))
@@ -157,17 +205,18 @@ def iteration(env, frozen: Frozen, demos: Replay | None, carry: Carry, learner, 
 
 
 def _placements(carry: Carry, learner):
-    """Shardings of the interaction state and the learner: the worlds split over the mesh (the carry along
-    its leading world axis, the replay along its second, a world's stream stays on its device), the learner's
-    networks, optimisers and counters replicated. An empty leaf (MuJoCo's `act` of a model without
+    """Shardings of the interaction state and the learner: the worlds split over the mesh (the env's along
+    its leading world axis, the seeds' policy state along its second, the replay (S, capacity, W, ...) along
+    its third: a world's stream stays on its device), the learner's networks, optimisers and counters replicated. An empty leaf (MuJoCo's `act` of a model without
     activations) is replicated: XLA returns it so whatever it was given, which would compile the iteration twice."""
     rl_state, replay = learner
 
     def split(axis):
         return lambda x: parallel.batch_sharded(axis) if x.size else parallel.replicated()
 
-    data = jax.tree.map(split(1), replay.data)
-    return (jax.tree.map(split(0), carry),
+    data = jax.tree.map(split(2), replay.data)
+    policy = jax.tree.map(split(1), (carry.ensemble, carry.base, carry.features))
+    return (Carry(jax.tree.map(split(0), carry.env), *policy),
             (jax.tree.map(lambda _: parallel.replicated(), rl_state),
              replay.replace(data=data, size=parallel.replicated())))
 
@@ -184,12 +233,15 @@ def place(frozen: Frozen, demos: Replay | None, carry: Carry, learner):
 
 
 def empty_replay(env, frozen: Frozen, carry: Carry, capacity: int) -> Replay:
-    """A replay sized for `capacity` batched steps, shaped from one (abstract) interaction."""
+    """Each seed's replay sized for `capacity` batched steps (stacked), shaped from one (abstract) interaction."""
     model = frozen.bc_config.model
-    actor = jax.eval_shape(lambda: residual.init(jax.random.PRNGKey(0), frozen.rl_config, model.feature_dim,
-                                                 model.action_dim).actor)
-    example = jax.eval_shape(lambda a, c: interact(env, frozen, a, c, jax.random.PRNGKey(0), 0.0)[1], actor, carry)
-    return replay_init(jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), example), capacity)
+    seeds = carry.base.shape[0]
+    actor = jax.eval_shape(jax.vmap(lambda k: residual.init(k, frozen.rl_config, model.feature_dim,
+                                                            model.action_dim).actor),
+                           jax.random.split(jax.random.PRNGKey(0), seeds))
+    example = jax.eval_shape(lambda a, c: interact(env, frozen, a, c, jax.random.split(jax.random.PRNGKey(0), seeds),
+                                                   0.0)[1], actor, carry)
+    return jax.vmap(lambda x: replay_init(x, capacity))(jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), example))
 
 
 def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) -> Replay:
