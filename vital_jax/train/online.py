@@ -52,6 +52,17 @@ def unstack(tree, seed: int):
     return jax.tree.map(lambda leaf: leaf[seed], tree)
 
 
+def seed_map(fn, *args):
+    """fn(*args) on each seed's slice of args (a leading seed axis on every leaf), stacked: `jax.vmap`, but on a
+    CPU one seed after another (`lax.map`). For the BC networks, whose parameters differ by seed: vmapped, a
+    convolution's kernels gain a batch axis and XLA's CPU backend runs it as a grouped convolution, 12x slower
+    than the seeds' convolutions one after another (usb's cpu encoder on 3 seeds x 8 worlds: 55.6 ms against
+    3 x 4.5 ms; the actors and critics, dense layers alone, run vmapped as fast as one after another)."""
+    if jax.default_backend() == "cpu":
+        return jax.lax.map(lambda a: fn(*a), args)
+    return jax.vmap(fn)(*args)
+
+
 def by_seed(tree, seeds: int):
     """The env's worlds (W x S, ...) of a tree as (S, W, ...): world w of seed s is the env's world w * S + s."""
     return jax.tree.map(lambda x: jnp.swapaxes(x.reshape((-1, seeds) + x.shape[1:]), 0, 1), tree)
@@ -96,7 +107,7 @@ def start(env, frozen: Frozen, rngs) -> Carry:
     seeds = rngs.shape[0]
     worlds = env.num_worlds // seeds
     state = env.reset(by_world(jax.vmap(lambda k: jax.random.split(k, worlds))(rngs)))
-    features, base, ensemble = jax.vmap(lambda f, obs: _fresh_start(f, obs, worlds))(frozen, by_seed(state.obs, seeds))
+    features, base, ensemble = seed_map(lambda f, obs: _fresh_start(f, obs, worlds), frozen, by_seed(state.obs, seeds))
     return Carry(state, ensemble, base, features)
 
 
@@ -138,8 +149,8 @@ def interact(env, frozen: Frozen, actor_params, carry: Carry, keys, std):
         return (jax.tree.map(pick, fresh, continued), pick(fresh_base, final_base),
                 pick(fresh_features, final_features)), transition
 
-    (ensemble, base, features), transition = jax.vmap(record)(frozen, carry.ensemble, carry.base, offset, step,
-                                                              k_obs, k_next)
+    (ensemble, base, features), transition = seed_map(record, frozen, carry.ensemble, carry.base, offset, step,
+                                                      k_obs, k_next)
     return Carry(state, ensemble, base, features), transition
 
 
