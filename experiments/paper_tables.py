@@ -151,7 +151,8 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Jo
                                     demos, "--out", root / method, "--seeds", *(todo or seeds),
                                     "--set", "eval_every=0"),), markers, markers))
         for method in [m for m in ("vital", "visual_residual", "rlpd") if m in methods]:
-            # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compile.
+            # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compiled
+            # iteration vmapped over them (train_rl.py --seed-batch, default all).
             todo, markers = seeds_to_train(root / method, seeds)
             jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}",
                             "rlpd" if method == "rlpd" else "rl",
