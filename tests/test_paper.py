@@ -165,14 +165,15 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
 
 
 def test_rl_seeds_in_one_process_are_checked_before_any_work(tmp_path):
-    """train_rl.py --seeds (the sweep's RL jobs) refuses repeated seeds, a --set seed= beside them, and a seed
-    whose BC run is missing, naming it."""
+    """train_rl.py --seeds (the sweep's RL jobs) refuses repeated seeds, a --set seed= beside them, a seed
+    whose BC run is missing, naming it, and a --seed-batch under 1."""
     command = [sys.executable, str(Path(paper_tables.__file__).with_name("train_rl.py")), "--task", "usb",
                "--bc", str(tmp_path), "--out", str(tmp_path / "rl"), "--seeds"]
     (tmp_path / "seed0").mkdir()
     (tmp_path / "seed0" / "config.json").write_text("{}")
     for seeds, message in [(["0", "0"], "give distinct, non-negative seeds"),
                            (["0", "--set", "seed=1"], "--seeds and --set seed=...: give one of them"),
-                           (["0", "1"], f"--seeds: no BC run at {tmp_path / 'seed1'}")]:
+                           (["0", "1"], f"--seeds: no BC run at {tmp_path / 'seed1'}"),
+                           (["0", "--seed-batch", "0"], "--seed-batch 0: at least 1, with --seeds")]:
         done = subprocess.run(command + seeds, capture_output=True, text=True)
         assert done.returncode == 2 and message in done.stderr, (seeds, done.stderr)
