@@ -19,6 +19,7 @@ import pytest
 from conftest import EXPERT_HZ, host_devices_env, run_processes
 from test_data import synthetic_episode, synthetic_metadata
 from vital_jax import config as config_io
+from vital_jax import parallel
 from vital_jax.agents import bc, residual
 from vital_jax.data import DatasetWriter, load_dataset
 from vital_jax.data.sim import episode_from_rollout, sim_metadata
@@ -96,10 +97,10 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     frozen, config = _frozen(runs.root / "rl")
     env = rl_env("pick", config, runs.rl_config.num_worlds)
     assert env.impl == "native"  # the cpu preset's backend for pick: the compiled iteration steps MuJoCo C
-    frozen = online.stack([frozen])  # one seed
+    frozen = parallel.stack_seeds([frozen])  # one seed
     carry = online.start(env, frozen, jax.random.PRNGKey(1)[None])
     model = frozen.bc_config.model
-    rl_state = online.stack([residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim,
+    rl_state = parallel.stack_seeds([residual.init(jax.random.PRNGKey(2), frozen.rl_config, model.feature_dim,
                                            model.action_dim)])
     capacity = runs.learner[1].data["obs"].shape[0]  # the run's: 20 iterations
     learner = (rl_state, online.empty_replay(env, frozen, carry, capacity))
@@ -107,7 +108,7 @@ def test_one_iteration_stores_the_env_transition_and_learns(runs):
     critic_before = jax.tree.map(np.asarray, rl_state.critic)
     start = jax.device_get(carry)  # the iteration donates its carry
     carry, learner, metrics = online.iteration(env, frozen, None, carry, learner, 0)
-    replay, after = online.unstack(jax.device_get(learner[1]), 0), jax.device_get(carry.env)
+    replay, after = parallel.seed_slice(jax.device_get(learner[1]), 0), jax.device_get(carry.env)
     assert int(replay.size) == 1
     offset = replay.data["offset"][0]
     assert np.all(np.abs(offset) <= 1.0) and np.any(offset != 0.0)  # a zero residual plus exploration noise

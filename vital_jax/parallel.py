@@ -76,6 +76,17 @@ def local_device() -> jax.Device:
     return jax.local_devices()[0]
 
 
+def stack_seeds(trees: list):
+    """Independent runs' trees (states, frozen bases, replays) on a leading seed axis, for programs vmapped over
+    seeds."""
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
+
+
+def seed_slice(tree, index: int):
+    """The tree of the run at `index` on the seed axis of a stacked tree."""
+    return jax.tree.map(lambda leaf: leaf[index], tree)
+
+
 def replicated() -> NamedSharding:
     return NamedSharding(mesh(), P())
 

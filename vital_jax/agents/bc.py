@@ -147,11 +147,11 @@ def train_step_seeds(config: BCConfig, states: BCState, arrays: DatasetArrays) -
 
 def stack_states(states: list[BCState]) -> BCState:
     """Independent states on a leading seed axis (for `train_step_seeds`)."""
-    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *states)
+    return parallel.stack_seeds(states)
 
 
 def unstack_state(states: BCState, index: int) -> BCState:
-    return jax.tree.map(lambda leaf: leaf[index], states)
+    return parallel.seed_slice(states, index)
 
 
 def predict_chunks(config: BCConfig, params, normaliser: Normaliser, wrist_rgb: jax.Array,

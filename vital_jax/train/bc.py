@@ -44,6 +44,14 @@ def dataset_env_config(metadata: dict, image_size: int) -> EnvConfig:
     return dataclasses.replace(recorded, control_hz=float(metadata["control_hz"]), image_size=image_size)
 
 
+def check_seeds(seeds: tuple[int, ...] | None, seed_batch: int) -> None:
+    """ValueError unless `seeds` (None: the config's own) are one or more distinct seeds and `seed_batch` >= 1."""
+    if seeds is not None and (not seeds or len(set(seeds)) != len(seeds)):
+        raise ValueError(f"seeds {seeds}: give one or more distinct seeds")
+    if seed_batch < 1:
+        raise ValueError(f"seed_batch {seed_batch}: at least 1")
+
+
 def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval_settings=("in_domain",),
              stop_after: int | None = None, seeds: tuple[int, ...] | None = None, seed_batch: int = 1) -> bc.BCState:
     """Trains (or resumes) the run at `run_dir`; returns the final state. Evaluates in the simulator every
@@ -58,10 +66,7 @@ def train_bc(config: bc.BCConfig, task: str, data_dir: Path, run_dir: Path, eval
     metadata = read_metadata(data_dir)
     if metadata["task"] != task:
         raise ValueError(f"{data_dir} holds {metadata['task']!r} demonstrations, not {task!r}")
-    if seeds is not None and (not seeds or len(set(seeds)) != len(seeds)):
-        raise ValueError(f"seeds {seeds}: give one or more distinct seeds")
-    if seed_batch < 1:
-        raise ValueError(f"seed_batch {seed_batch}: at least 1")
+    check_seeds(seeds, seed_batch)
     runs = {config.seed: run_dir} if seeds is None else {seed: run_dir / f"seed{seed}" for seed in seeds}
     env_config = dataset_env_config(metadata, config.model.image_size)
     for seed, directory in runs.items():

@@ -42,16 +42,6 @@ class Carry(struct.PyTreeNode):
     features: jnp.ndarray       # (S, W, F) un-augmented features of the current observation (for acting)
 
 
-def stack(trees: list):
-    """Independent seeds' trees (frozen bases, learners, replays) on a leading seed axis."""
-    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
-
-
-def unstack(tree, seed: int):
-    """Seed `seed`'s (an index on the seed axis) tree of a stacked one."""
-    return jax.tree.map(lambda leaf: leaf[seed], tree)
-
-
 def seed_map(fn, *args):
     """fn(*args) on each seed's slice of args (a leading seed axis on every leaf), stacked: `jax.vmap`, but on a
     CPU one seed after another (`lax.map`). For the BC networks, whose parameters differ by seed: vmapped, a

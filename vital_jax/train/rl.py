@@ -41,7 +41,7 @@ from vital_jax.policy.load import make_actor
 from vital_jax.policy.residual import make_frozen
 from vital_jax.runs import Checkpointer, MetricsLog, relative_path, resolve_path, start_run
 from vital_jax.train import online
-from vital_jax.train.bc import EVAL_SEED_OFFSET, EVAL_WORLDS
+from vital_jax.train.bc import EVAL_SEED_OFFSET, EVAL_WORLDS, check_seeds
 
 log = logging.getLogger(__name__)
 
@@ -65,11 +65,8 @@ def train_rl(rl_config: residual.RLConfig, task: str, bc_dir: Path, run_dir: Pat
     after another. Returns their (RLState, Replay) in a list."""
     if seeds is None:
         return _train_seeds([rl_config], task, [Path(bc_dir)], [Path(run_dir)], data_dir, stop_after)[0]
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds {seeds}: give one or more distinct seeds")
     seed_batch = len(seeds) if seed_batch is None else seed_batch
-    if seed_batch < 1:
-        raise ValueError(f"seed_batch {seed_batch}: at least 1")
+    check_seeds(seeds, seed_batch)
     learners = []
     for i in range(0, len(seeds), seed_batch):
         group = seeds[i:i + seed_batch]
@@ -110,20 +107,20 @@ def _train_seeds(configs: list[residual.RLConfig], task: str, bc_dirs: list[Path
     iterations = -(-rl_config.env_steps // rl_config.num_worlds)
     keys = [jax.random.split(jax.random.PRNGKey(c.seed), 3) for c in configs]  # k_init, k_start, k_demo a seed
     k_start = jnp.stack([k[1] for k in keys])
-    frozen = online.stack(frozens)
+    frozen = parallel.stack_seeds(frozens)
     carry = online.start(env, frozen, k_start)
     model = frozens[0].bc_config.model
     fresh = [residual.init(k[0], rl_config, model.feature_dim, model.action_dim) for k in keys]
     replay = online.empty_replay(env, frozen, carry, iterations)
     demos = None
     if rl_config.demo_fraction > 0:
-        demos = online.stack([online.demo_replay(load_dataset(d, chunk=1, image_size=model.image_size), f, env_config,
+        demos = parallel.stack_seeds([online.demo_replay(load_dataset(d, chunk=1, image_size=model.image_size), f, env_config,
                                                  k[2]) for d, f, k in zip(data_dirs, frozens, keys)])
     checkpointers = [Checkpointer(d) for d in run_dirs]
     # A kill between the seeds' saves leaves some a checkpoint ahead of the others: all resume from the
     # iteration they share (a run keeps its last two checkpoints), and the ones ahead drop what they will redo.
     done_iterations = min(c.latest_step() or 0 for c in checkpointers)
-    learners = [(state, online.unstack(replay, 0)) for state in fresh]
+    learners = [(state, parallel.seed_slice(replay, 0)) for state in fresh]
     if done_iterations:
         # What a resume restores: the learner (actor, critics, optimiser states, update count) and the replay
         # up to the checkpoint. What restarts: the worlds, in fresh episodes from a key folded with the
@@ -137,16 +134,16 @@ def _train_seeds(configs: list[residual.RLConfig], task: str, bc_dirs: list[Path
         carry = online.start(env, frozen, jax.vmap(lambda k: jax.random.fold_in(k, done_iterations))(k_start))
         log.info("resumed at iteration %d (the replay cut at row %d)", done_iterations,
                  int(learners[0][1].size) - 1)
-    learner = online.stack(learners)
+    learner = parallel.stack_seeds(learners)
     del learners, fresh, replay
     log.info("%s %s: actor %.2fM, critics %.2fM parameters; %d worlds x %d iterations, UTD %d per batched step, "
              "x %d seeds; worlds and batch split over %d devices", rl_config.method, rl_config.preset,
-             param_count(online.unstack(learner[0].actor, 0)) / 1e6,
-             param_count(online.unstack(learner[0].critic, 0)) / 1e6, rl_config.num_worlds, iterations,
+             param_count(parallel.seed_slice(learner[0].actor, 0)) / 1e6,
+             param_count(parallel.seed_slice(learner[0].critic, 0)) / 1e6, rl_config.num_worlds, iterations,
              rl_config.utd, count, parallel.mesh().size)
     select = rl_config.eval_every > 0
     # The best actor of each seed is kept on the host: the iteration donates the learner's buffers.
-    best = [{"actor": jax.device_get(online.unstack(learner[0].actor, i)), "success": np.array(-1.0, np.float32),
+    best = [{"actor": jax.device_get(parallel.seed_slice(learner[0].actor, i)), "success": np.array(-1.0, np.float32),
              "iteration": np.array(0, np.int32)} for i in range(count)]
     if select and done_iterations:
         best = [c.restore({"best": b}, done_iterations)["best"] for c, b in zip(checkpointers, best)]
@@ -156,14 +153,14 @@ def _train_seeds(configs: list[residual.RLConfig], task: str, bc_dirs: list[Path
         validation = eval_env(task, "in_domain", env_config,
                               min(EVAL_WORLDS, -(-rl_config.eval_episodes // devices) * devices))
         act, init_policy, _ = make_actor(frozens[0].bc_config, frozens[0].bc_params, frozens[0].normaliser,
-                                         rl_config, online.unstack(learner[0].actor, 0))
+                                         rl_config, parallel.seed_slice(learner[0].actor, 0))
 
     def consider(iteration: int) -> None:
         """Evaluates each seed's actor; keeps it as the run's policy when it beats its best so far."""
         for i, config in enumerate(configs):
-            actor = online.unstack(learner[0].actor, i)
+            actor = parallel.seed_slice(learner[0].actor, i)
             result = evaluate(validation, act, init_policy, rl_config.eval_episodes,
-                              seed=EVAL_SEED_OFFSET + config.seed, params=(actor, online.unstack(frozen, i)))
+                              seed=EVAL_SEED_OFFSET + config.seed, params=(actor, parallel.seed_slice(frozen, i)))
             logs[i].write({"iteration": iteration, "eval_setting": "in_domain",
                            "eval_success_rate": result["success_rate"]})
             if result["success_rate"] > float(best[i]["success"]):
@@ -216,9 +213,9 @@ def _train_seeds(configs: list[residual.RLConfig], task: str, bc_dirs: list[Path
                 break
             if done % rl_config.checkpoint_every == 0 or done == iterations:
                 for i, checkpointer in enumerate(checkpointers):
-                    own = online.unstack(learner, i)
+                    own = parallel.seed_slice(learner, i)
                     policy = {"actor": best[i]["actor"], "best": best[i]} if select else {"actor": own[0].actor}
                     checkpointer.save(done, {"learner": own, **policy})
     for checkpointer in checkpointers:
         checkpointer.close()
-    return [online.unstack(learner, i) for i in range(count)]
+    return [parallel.seed_slice(learner, i) for i in range(count)]
