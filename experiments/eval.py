@@ -4,8 +4,10 @@ records (its training data's rate: 6 Hz for the pipeline's policies).
   python experiments/eval.py --run runs/usb/bc|runs/usb/rl --setting in_domain --episodes 50 --json FILE
       [--worlds 25] [--seed 1000] [--no-ensemble] [--video DIR]
 
-The JSON holds task, method, setting, episodes, successes, success_rate (and the episode lengths). One
-process evaluates several settings, and several runs (--run A B C with one --json each, in the same order):
+The JSON holds task, method, setting, episodes, successes, success_rate, the episode lengths and `success`,
+each episode's outcome in the order of the starts: episode i of two runs at the same --seed and --worlds
+starts from the same state, so runs can be compared start by start (paper_tables.py does). One process
+evaluates several settings, and several runs (--run A B C with one --json each, in the same order):
 each run's policy is loaded once, each setting's rollout compiled once and shared by the runs that act
 alike (the seeds of a method), and every run and setting gets a JSON of its own: --json then names them
 with {setting}, e.g.
@@ -86,7 +88,8 @@ def evaluate_setting(args, policy, setting: str, worlds: int, log) -> tuple[dict
     return {"task": policy.task, "method": policy.method, "preset": policy.preset, "setting": setting,
             "episodes": result["episodes"], "successes": result["successes"],
             "success_rate": result["success_rate"], "ensemble": policy.bc_config.ensemble and not args.no_ensemble,
-            "lengths": result["lengths"], "checkpoint": str(policy.run_dir)}, result["episodes_data"]
+            "lengths": result["lengths"], "success": [bool(e["success"]) for e in result["episodes_data"]],
+            "checkpoint": str(policy.run_dir)}, result["episodes_data"]
 
 
 def main() -> None:

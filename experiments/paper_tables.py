@@ -11,9 +11,13 @@ seed: starts no demonstration saw). Only the jobs the chosen tables need are pla
 its outputs exist (a trainer's `done` marker is written after it exits cleanly; a killed trainer resumes
 from its checkpoint when the command runs again); the plan runs in order, printing each job with the time
 left estimated from the jobs finished so far. Then OUT/tables.json (one record per table, task, method,
-setting and seed: `episodes`, `successes`), OUT/tables.md (the paper's numbers beside ours: the mean over
-seeds, the min-max and a 95 % Wilson interval over the pooled episodes) with the paper's four claims
-tested, and OUT/curves.png (online success per seed of ViTaL and RLPD).
+setting and seed: `episodes`, `successes`, `outcomes` — each episode's success in the order of the starts
+every method shares, or null), OUT/tables.md (the paper's numbers beside ours: the mean over seeds, the
+min-max and a 95 % Wilson interval over the pooled episodes) with the paper's four claims tested and each
+residual set against its base start by start, OUT/results.md (the same compactly, a table per task; with
+--readme FILE also spliced into FILE's generated block, as the README's results section is), and
+OUT/curves.png (online success per seed of ViTaL and RLPD). --report writes them from what exists and runs
+nothing.
 """
 
 from __future__ import annotations
@@ -228,8 +232,41 @@ def records(out: Path, tasks, seeds, tables) -> list[dict]:
             if path.exists():
                 result = json.loads(path.read_text())
                 rows.append({"table": table, "task": task, "method": method, "setting": setting, "reach": reach,
-                             "seed": seed, "episodes": int(result["episodes"]), "successes": int(result["successes"])})
+                             "seed": seed, "episodes": int(result["episodes"]), "successes": int(result["successes"]),
+                             "outcomes": outcomes(result)})
     return rows
+
+
+def outcomes(result: dict) -> list[int] | None:
+    """Each episode's success (1/0) in the order of eval.py's starts: its `success` list, or for a JSON written
+    before eval.py kept one, read off the lengths (an episode is cut at its first success, so the failures are
+    the full length) where that reading gives back the count of successes (it cannot when one succeeded at the
+    last step: then None, and the run is compared by its rate alone)."""
+    if "success" in result:
+        return [int(bool(s)) for s in result["success"]]
+    lengths = result.get("lengths") or []
+    if len(lengths) != int(result["episodes"]):
+        return None
+    if int(result["successes"]) == len(lengths):
+        return [1] * len(lengths)
+    read = [int(n < max(lengths)) for n in lengths]
+    return read if sum(read) == int(result["successes"]) else None
+
+
+def sign_test(wins: int, losses: int) -> float:
+    """The exact two-sided sign test (McNemar's exact test) of `wins` against `losses` discordant pairs: the
+    chance of a split at least this uneven if either side were as likely to win each pair."""
+    n = wins + losses
+    tail = sum(math.comb(n, k) for k in range(min(wins, losses) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def paired(ours: list[int] | None, base: list[int] | None) -> tuple[int, int] | None:
+    """(starts only `ours` succeeded from, starts only `base` did), or None where the outcomes are not known
+    for both or not of the same starts."""
+    if ours is None or base is None or len(ours) != len(base):
+        return None
+    return sum(a > b for a, b in zip(ours, base)), sum(a < b for a, b in zip(ours, base))
 
 
 def wilson(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -292,24 +329,41 @@ def markdown(rows: list[dict], tables, tasks) -> str:
             lines.append("")
     lines += ["## The paper's four claims", ""] + [f"- {c}" for c in claims(rows)] + [""]
     lines += ["## Residual RL against its base policy, per seed (in_domain)", "",
-              "The tables issue's item 5 asks for the residual to end at or above its base in every seed.", ""]
+              "The tables issue's item 5 asks for the residual to end at or above its base in every seed. Both "
+              "are evaluated from the same starts, so beside the rates: the starts only the residual succeeded "
+              "from, those only its base did, and the exact sign test's two-sided p of that split (small: the "
+              "difference is unlikely to be the episodes' luck).", ""]
     lines += [f"- {line}" for line in against_base(rows)] + [""]
     return "\n".join(lines)
 
 
 def against_base(rows: list[dict]) -> list[str]:
-    """Per task and seed: each residual method's in-domain rate minus its base BC's (RL_BASE), in points."""
+    """Per task and seed: each residual method's in-domain rate minus its base BC's (RL_BASE), in points, and,
+    where both have per-episode outcomes, the starts only one of them succeeded from with the sign test's p
+    (the evaluations share their starts, so this pairs them start by start: sharper than the rates'
+    difference); then the seeds pooled."""
     out = []
     for method in ("vital", "visual_residual"):
         for task in sorted({r["task"] for r in rows}):
-            gaps = []
+            gaps, pooled = [], [0, 0]
             for seed in sorted({r["seed"] for r in rows}):
-                ours = rate(rows, task=task, method=method, setting="in_domain", seed=seed)
-                base = rate(rows, task=task, method=RL_BASE[method], setting="in_domain", seed=seed)
-                if ours is not None and base is not None:
-                    gaps.append(f"seed {seed} {100 * ours:.0f}% vs {100 * base:.0f}% ({100 * (ours - base):+.0f})")
+                found = {m: [r for r in rows if (r["task"], r["method"], r["setting"], r["seed"])
+                             == (task, m, "in_domain", seed)][:1] for m in (method, RL_BASE[method])}
+                if not (found[method] and found[RL_BASE[method]]):
+                    continue
+                ours, base = found[method][0], found[RL_BASE[method]][0]
+                a, b = ours["successes"] / ours["episodes"], base["successes"] / base["episodes"]
+                text = f"seed {seed} {100 * a:.0f}% vs {100 * b:.0f}% ({100 * (a - b):+.0f}"
+                pairs = paired(ours.get("outcomes"), base.get("outcomes"))
+                if pairs is not None:
+                    pooled = [pooled[0] + pairs[0], pooled[1] + pairs[1]]
+                    text += f"; {pairs[0]} starts only it, {pairs[1]} only the base, p = {sign_test(*pairs):.2f}"
+                gaps.append(text + ")")
             if gaps:
-                out.append(f"{NAMES[method]} on {NAMES[RL_BASE[method]]}, {task}: " + ", ".join(gaps))
+                line = f"{NAMES[method]} on {NAMES[RL_BASE[method]]}, {task}: " + ", ".join(gaps)
+                if len(gaps) > 1 and sum(pooled):
+                    line += f"; seeds pooled: {pooled[0]} vs {pooled[1]}, p = {sign_test(*pooled):.2f}"
+                out.append(line)
     return out or ["not measured yet"]
 
 
@@ -417,6 +471,49 @@ def curves(out: Path, tasks, seeds, path: Path) -> bool:
     return True
 
 
+SETTINGS = (("in_domain", None), ("spatial", None), ("scene", None), ("spatial_scene", None), ("far", "oracle"),
+            ("far", "learned"))
+README_BEGIN = "<!-- paper_tables.py --readme: begin (generated from tables.json; edits here are overwritten) -->"
+README_END = "<!-- paper_tables.py --readme: end -->"
+
+
+def results(rows: list[dict], tasks) -> str:
+    """The measured cells compactly, one table per task (methods by settings, each cell the mean over seeds
+    with the min-max when there are several), then the claims and the residuals against their bases: what
+    the README's results section shows (`--readme`)."""
+    lines = []
+    for task in [t for t in tasks if any(r["task"] == t for r in rows)]:
+        mine = [r for r in rows if r["task"] == task]
+        columns = [c for c in SETTINGS if any((r["setting"], r["reach"]) == c for r in mine)]
+        seeds = sorted({r["seed"] for r in mine})
+        lines += [f"**{task}** (seeds {', '.join(map(str, seeds))}; {mine[0]['episodes']} episodes a cell and seed)",
+                  "", "| method | " + " | ".join(s + (f" ({r})" if r else "") for s, r in columns) + " |",
+                  "|---" * (len(columns) + 1) + "|"]
+        for method in NAMES:
+            cells_ = []
+            for setting, reach in columns:
+                unique = {r["seed"]: r for r in mine if (r["method"], r["setting"], r["reach"]) == (method, setting, reach)}
+                stats = summary(list(unique.values()))
+                cells_.append("—" if stats is None else f"{100 * stats['mean']:.0f} %" + (
+                    f" ({100 * stats['min']:.0f}–{100 * stats['max']:.0f})" if stats["seeds"] > 1 else ""))
+            if any(c != "—" for c in cells_):
+                lines.append(f"| {NAMES[method]} | " + " | ".join(cells_) + " |")
+        lines.append("")
+    lines += ["The paper's four claims:", ""] + [f"- {c}" for c in claims(rows)] + [""]
+    lines += ["Residual RL against its base, in-domain, from the same starts (item 5 of the tables issue):", ""]
+    lines += [f"- {line}" for line in against_base(rows)]
+    return "\n".join(lines) + "\n"
+
+
+def splice_readme(path: Path, text: str) -> None:
+    """Replaces what lies between README_BEGIN and README_END in `path` by `text`; both markers must be there."""
+    readme = path.read_text()
+    if README_BEGIN not in readme or README_END not in readme:
+        raise SystemExit(f"--readme {path}: no {README_BEGIN!r} ... {README_END!r} block to regenerate")
+    head, rest = readme.split(README_BEGIN, 1)
+    path.write_text(head + README_BEGIN + "\n" + text + README_END + rest.split(README_END, 1)[1])
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("runs/paper"))
@@ -426,6 +523,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per cell and seed")
     parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
+    parser.add_argument("--report", action="store_true",
+                        help="write the tables, curves and results from the evaluations so far, run nothing")
+    parser.add_argument("--readme", type=Path, default=None,
+                        help="also regenerate this README's results block (between its paper_tables.py markers)")
     return parser
 
 
@@ -450,13 +551,18 @@ def main() -> None:
         rows = records(args.out, args.tasks, args.seeds, args.tables)
         write_json(args.out / "tables.json", rows)
         (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks))
+        (args.out / "results.md").write_text(results(rows, args.tasks))
+        if args.readme is not None:
+            splice_readme(args.readme, results(rows, args.tasks))
         if (job is None or job.kind in ("rl", "rlpd")) and curves(args.out, args.tasks, args.seeds,
                                                                  args.out / "curves.png"):
             log.info("wrote %s", args.out / "curves.png")
 
-    execute(jobs, args.out / "logs", log, after=write_tables)
+    if not args.report:
+        execute(jobs, args.out / "logs", log, after=write_tables)
     write_tables()
-    log.info("wrote %s and %s", args.out / "tables.md", args.out / "tables.json")
+    log.info("wrote %s, %s and %s%s", args.out / "tables.md", args.out / "tables.json", args.out / "results.md",
+             f" and {args.readme}'s results" if args.readme else "")
 
 
 if __name__ == "__main__":

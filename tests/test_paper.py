@@ -164,6 +164,38 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
         "ViTaL on ViTaL-BC, usb: seed 0 30% vs 20% (+10), seed 1 8% vs 12% (-4)"]
 
 
+def test_residual_and_base_are_paired_start_by_start_with_an_exact_sign_test(tmp_path):
+    # Closed forms: 8 wins against 3 is 2 * (C(11,0) + C(11,1) + C(11,2) + C(11,3)) / 2^11; no discordant
+    # pair is no evidence either way; the two-sided p never exceeds 1.
+    assert paper_tables.sign_test(8, 3) == pytest.approx(2 * (1 + 11 + 55 + 165) / 2048)
+    assert paper_tables.sign_test(0, 0) == 1.0 and paper_tables.sign_test(5, 5) == 1.0
+    assert paper_tables.sign_test(10, 0) == pytest.approx(2 / 1024)
+    # Outcomes: eval.py's own list, else read off the lengths (failures run the full 91 steps) when that
+    # reading gives back the count; a success at the last step makes it ambiguous.
+    assert paper_tables.outcomes({"episodes": 3, "successes": 1, "success": [False, True, False]}) == [0, 1, 0]
+    assert paper_tables.outcomes({"episodes": 3, "successes": 1, "lengths": [91, 40, 91]}) == [0, 1, 0]
+    assert paper_tables.outcomes({"episodes": 2, "successes": 2, "lengths": [30, 40]}) == [1, 1]
+    assert paper_tables.outcomes({"episodes": 3, "successes": 2, "lengths": [91, 40, 91]}) is None
+    assert paper_tables.outcomes({"episodes": 3, "successes": 1}) is None
+    rows = [{"table": 1, "task": "usb", "method": m, "setting": "in_domain", "reach": None, "seed": s,
+             "episodes": 4, "successes": sum(o), "outcomes": o}
+            for m, s, o in [("vital", 0, [1, 1, 0, 0]), ("vital_bc", 0, [0, 1, 1, 0]),
+                            ("vital", 1, [1, 1, 1, 0]), ("vital_bc", 1, [0, 0, 0, 0])]]
+    assert paper_tables.against_base(rows) == [
+        "ViTaL on ViTaL-BC, usb: seed 0 50% vs 50% (+0; 1 starts only it, 1 only the base, p = 1.00), "
+        "seed 1 75% vs 0% (+75; 3 starts only it, 0 only the base, p = 0.25); seeds pooled: 4 vs 1, p = 0.38"]
+    # The README's generated block is replaced between its markers, and a README without them is refused.
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{paper_tables.README_BEGIN}\nold\n{paper_tables.README_END}\noutro\n")
+    text = paper_tables.results(rows, ["usb"])
+    assert "| ViTaL | 62 % (50–75) |" in text and "| ViTaL-BC | 25 % (0–50) |" in text
+    paper_tables.splice_readme(readme, text)
+    assert readme.read_text() == f"intro\n{paper_tables.README_BEGIN}\n{text}{paper_tables.README_END}\noutro\n"
+    readme.write_text("no markers\n")
+    with pytest.raises(SystemExit, match="no .* block to regenerate"):
+        paper_tables.splice_readme(readme, text)
+
+
 def test_rl_seeds_in_one_process_are_checked_before_any_work(tmp_path):
     """train_rl.py --seeds (the sweep's RL jobs) refuses repeated seeds, a --set seed= beside them, a seed
     whose BC run is missing, naming it, and a --seed-batch under 1."""
