@@ -8,8 +8,10 @@ and its base with random per-step action noise, from the starts of the sweep's e
 Every evaluation starts from eval.py's states for the same --seed and --worlds, so each variant is compared
 with the base (the residual scaled by 0) start by start: the starts only the variant succeeds from, the
 starts only the base does (`paper_tables.paired`). Variants:
-- `alpha A`: the executed action is base + A x the residual's offset. A = 0 is the base policy and must give
-  the base BC run's outcomes, A = 1 the RL run's own (both are checks of the pairing).
+- `alpha A`: the executed action is base + A x the residual's offset. A = 0 is the base policy, A = 1 the RL
+  run's own. They are compiled into another program than eval.py's (the noise's ops), so they match
+  eval.py's outcomes start for start only where outcomes do not turn on rounding: on usb and plug they do,
+  on the key 5 and 10 of 50 starts differ (README, "What the residual changes").
 - `noise S mm, seed K`: the base with independent Gaussian noise of std S mm per control step on the
   --noise-axes of the translation (the exploration noise the residual trains under is
   noise_std x offset bound, 0.1-0.25 x 2.1 mm in the cpu preset): how brittle the base policy is to the
