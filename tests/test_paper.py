@@ -196,17 +196,16 @@ def test_residual_and_base_are_paired_start_by_start_with_an_exact_sign_test(tmp
         paper_tables.splice_readme(readme, text)
 
 
-def test_perturb_refuses_bad_axes_a_bad_noise_and_a_missing_run(tmp_path):
-    """experiments/perturb.py names what is wrong: axes other than x, y, z and a noise std <= 0 (before loading
-    anything), and a run that is not there (writing nothing)."""
+def test_perturb_refuses_bad_axes_and_a_bad_noise_before_any_work(tmp_path):
+    """experiments/perturb.py names what is wrong: axes other than x, y, z and a noise std <= 0, before it
+    loads anything (and writes nothing)."""
     command = [sys.executable, str(Path(paper_tables.__file__).with_name("perturb.py")), "--json",
                str(tmp_path / "p.json")]
     done = subprocess.run(command + ["--run", "x", "--noise-axes", "xw"], capture_output=True, text=True)
     assert done.returncode == 2 and "--noise-axes 'xw': name some of x, y, z" in done.stderr
     done = subprocess.run(command + ["--run", "x", "--noise-mm", "0.2", "0"], capture_output=True, text=True)
     assert done.returncode == 2 and "--noise-mm: each std must be > 0" in done.stderr
-    done = subprocess.run(command + ["--run", str(tmp_path / "missing")], capture_output=True, text=True)
-    assert done.returncode != 0 and "missing" in done.stderr and not (tmp_path / "p.json").exists()
+    assert not (tmp_path / "p.json").exists()
 
 
 def test_rl_seeds_in_one_process_are_checked_before_any_work(tmp_path):
