@@ -1,10 +1,14 @@
 """Records scripted expert demonstrations at 30 Hz.
 
   python experiments/collect.py --task usb --out runs/usb/demos_30hz [--episodes 32] [--setting in_domain]
-      [--background IMAGE] [--preset cpu] [--seed 0] [--worlds 16]
+      [--background IMAGE] [--preset cpu] [--seed 0] [--worlds 16] [--dart-mm 0.15]
 
 Writes a dataset in the format of vital_jax/data/format.py (at 30 Hz; `subsample.py` makes the 6 Hz
 training data from it) and DIR/summary.json.
+
+--dart-mm S executes every expert command with extra Gaussian noise of std S mm per 30 Hz step on x, y, z
+and records the command (DART, `vital_jax.envs.ActionNoise`): demonstrations of the expert's corrections
+from where the noise pushes it, on top of its own teleoperation jitter.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--background", default=None, help="an image file replacing the green mat and backdrop")
     parser.add_argument("--image-size", type=int, default=None,
                         help="wrist image side in pixels (default: the preset's); small for success-rate tables")
+    parser.add_argument("--dart-mm", type=float, default=0.0,
+                        help="extra executed-action noise, mm per step on x, y, z (DART); the command is recorded")
     parser.add_argument("--keep-failures", action="store_true",
                         help="also write the expert's failed episodes (by default only successes are demonstrations)")
     return parser
@@ -48,10 +54,15 @@ def main() -> None:
 
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
+    if args.dart_mm < 0:
+        parser.error(f"--dart-mm must be >= 0, got {args.dart_mm}")
     log = setup_logging()
     num_worlds = min(args.worlds, args.episodes)
     env, act, num_steps = expert_env(args.task, args.preset, num_worlds, image_size=args.image_size,
                                      setting=args.setting, background=args.background)
+    if args.dart_mm > 0:
+        from vital_jax.envs import ActionNoise, Batched
+        env = Batched(ActionNoise(env.env, args.dart_mm / 1000))
     writer = DatasetWriter(args.out, sim_metadata(env, args.setting, args.background))
     rng = jax.random.PRNGKey(args.seed)
     attempts, written, successes, lengths, start = 0, 0, 0, [], time.time()
@@ -72,9 +83,9 @@ def main() -> None:
         log.info("%d/%d episodes written, %d/%d attempts succeeded, %.0f s", written, args.episodes, successes,
                  attempts, time.time() - start)
     writer.close()
-    summary = {"task": args.task, "setting": args.setting, "episodes": written, "attempts": attempts,
-               "successes": int(successes), "success_rate": successes / attempts, "mean_length_s": float(np.mean(lengths)),
-               "seconds": time.time() - start}
+    summary = {"task": args.task, "setting": args.setting, "dart_mm": args.dart_mm, "episodes": written,
+               "attempts": attempts, "successes": int(successes), "success_rate": successes / attempts,
+               "mean_length_s": float(np.mean(lengths)), "seconds": time.time() - start}
     write_json(args.out / "summary.json", summary)
     log.info("expert success %d/%d (%.1f%%); wrote %d episodes to %s", successes, attempts,
              100 * summary["success_rate"], written, args.out)

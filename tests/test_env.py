@@ -160,3 +160,31 @@ def test_scene_hooks_build(tmp_path):
     assert model.ntex == 1 + len(SCENES) and model.light("key_light").diffuse[0] == pytest.approx(0.3)
     with pytest.raises(FileNotFoundError, match="background_image"):
         build_model(dataclasses.replace(task.world, background_image=str(tmp_path / "missing.png")))
+
+
+def test_action_noise_executes_noisy_actions_on_the_translation_only():
+    """ActionNoise (collect.py --dart-mm) hands the wrapped env the action plus Gaussian noise of its std on
+    the first `dims` values, drawn from the world's rng (the same state gives the same noise), and the others
+    untouched; std 0 is the identity and a negative std is refused."""
+    import types
+
+    from vital_jax.envs import ActionNoise
+
+    class Executed:  # stands in for an env: its step returns the action it was given
+        def step(self, state, action):
+            return action
+
+    env = ActionNoise(Executed(), std=0.001, dims=3)
+    action = jnp.asarray([0.002, -0.001, 0.0, 0.05])
+    keys = jax.random.split(jax.random.PRNGKey(3), 4000)  # 4000 worlds' rngs
+    executed = np.asarray(jax.vmap(lambda rng: env.step(types.SimpleNamespace(info={"rng": rng}), action))(keys))
+    noise = executed - np.asarray(action)
+    assert np.all(noise[:, 3] == 0.0)
+    assert np.all(np.abs(noise[:, :3].mean(0)) < 4 * 0.001 / np.sqrt(4000))
+    np.testing.assert_allclose(noise[:, :3].std(0), 0.001, rtol=0.05)
+    assert abs(np.corrcoef(noise[:, 0], noise[:, 1])[0, 1]) < 0.05  # independent per axis
+    one = types.SimpleNamespace(info={"rng": jax.random.PRNGKey(5)})
+    np.testing.assert_array_equal(env.step(one, action), env.step(one, action))
+    np.testing.assert_array_equal(ActionNoise(Executed(), std=0.0).step(one, action), action)
+    with pytest.raises(ValueError, match="std must be >= 0"):
+        ActionNoise(Executed(), std=-1.0)

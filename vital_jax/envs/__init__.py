@@ -10,7 +10,7 @@ __getattr__, __dir__ = exports(__name__, {
     "names": ("TASKS", "SETTING_NAMES"),
     "settings": ("SETTINGS", "get_setting"),
     "tasks": ("make_task",),
-    "wrappers": ("AutoReset", "Batched", "EpisodeLimit"),
+    "wrappers": ("ActionNoise", "AutoReset", "Batched", "EpisodeLimit"),
     "registry": (),
     "experts": (),
 })

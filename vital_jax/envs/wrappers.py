@@ -1,4 +1,4 @@
-"""Wrappers, each doing one thing: episode length, batching over worlds, auto-reset.
+"""Wrappers, each doing one thing: episode length, batching over worlds, auto-reset, action noise.
 
 Compose them as `AutoReset(Batched(EpisodeLimit(env, length)))` — `registry.load_batched` does exactly that.
 """
@@ -28,6 +28,32 @@ class EpisodeLimit:
         state = self.env.step(state, action)
         truncated = (state.info["steps"] >= self.length) & ~state.info["terminated"]
         return state.replace(done=state.info["terminated"] | truncated, info={**state.info, "truncated": truncated})
+
+
+class ActionNoise:
+    """Executes each action with independent Gaussian noise (std `std`, metres) on its first `dims` values
+    (the translation), drawn from the world's rng, which it does not advance: the world runs as it would
+    under the noisy actions alone. A policy or expert acting through it is recorded with the action it chose,
+    not the one executed — DART's demonstrations (Laskey et al., 2017): the expert's corrections from the
+    states the noise pushes it to (collect.py --dart-mm). One world; wrap it inside `Batched`."""
+
+    SALT = 0x0DA27  # the noise's stream of the world's rng
+
+    def __init__(self, env, std: float, dims: int = 3):
+        if std < 0:
+            raise ValueError(f"ActionNoise: std must be >= 0, got {std}")
+        self.env, self.std, self.dims = env, std, dims
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, rng: jax.Array) -> State:
+        return self.env.reset(rng)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        noise = jax.random.normal(jax.random.fold_in(state.info["rng"], self.SALT), action.shape, action.dtype)
+        mask = (jnp.arange(action.shape[-1]) < self.dims).astype(action.dtype)
+        return self.env.step(state, action + self.std * mask * noise)
 
 
 class Batched:
