@@ -33,6 +33,8 @@ import numpy as np
 from common import setup_logging
 from paper_tables import paired, sign_test
 
+from vital_jax.envs.names import SETTING_NAMES
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -42,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--noise-mm", nargs="*", type=float, default=[], help="std of the base's action noise")
     parser.add_argument("--noise-axes", default="xyz", help="the translation axes the noise is on")
     parser.add_argument("--noise-seeds", nargs="+", type=int, default=[1, 2])
-    parser.add_argument("--setting", default="in_domain")
+    parser.add_argument("--setting", default="in_domain", choices=SETTING_NAMES)
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1000, help="eval.py's: the starts")
     parser.add_argument("--worlds", type=int, default=25, help="eval.py's: the starts depend on it too")
