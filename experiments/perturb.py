@@ -92,8 +92,13 @@ def main() -> None:
         return [int(e["success"]) for e in result["episodes_data"]], result["episodes_data"]
 
     out = json.loads(args.json.read_text()) if args.json.exists() else {
-        "run": str(args.run), "task": policy.task, "setting": args.setting, "episodes": args.episodes,
+        "run": str(args.run.resolve()), "task": policy.task, "setting": args.setting, "episodes": args.episodes,
         "seed": args.seed, "worlds": args.worlds, "variants": {}}
+    asked = {"run": str(args.run.resolve()), "setting": args.setting, "episodes": args.episodes, "seed": args.seed,
+             "worlds": args.worlds}
+    if {k: out.get(k) for k in asked} != asked:
+        raise SystemExit(f"--json {args.json} holds another evaluation ({ {k: out.get(k) for k in asked} }); "
+                         f"asked for {asked}: give another file")
     variants = out["variants"]
     base, _ = (variants["alpha 0"]["outcomes"], None) if "alpha 0" in variants else run(0.0, 0.0, 0)
     todo = [(f"alpha {a:g}", a, 0.0, 0) for a in sorted(set(args.alphas) | {0.0})]
