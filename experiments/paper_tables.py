@@ -296,11 +296,17 @@ def cell_text(stats: dict | None) -> str:
             f"CI {100 * stats['low']:.0f}-{100 * stats['high']:.0f}; {stats['seeds']} seeds)")
 
 
-def rate(rows, **where) -> float | None:
-    """Mean success rate over seeds of the rows matching `where` (an evaluation two tables share counts once)."""
+def evaluations(rows, **where) -> list[dict]:
+    """The rows matching `where`, one per evaluation (task, method, setting, reach, seed): an evaluation two
+    tables share counts once."""
     unique = {(r["task"], r["method"], r["setting"], r["reach"], r["seed"]): r for r in rows
               if all(r[k] == v for k, v in where.items())}
-    stats = summary(list(unique.values()))
+    return list(unique.values())
+
+
+def rate(rows, **where) -> float | None:
+    """Mean success rate over seeds of the evaluations matching `where`."""
+    stats = summary(evaluations(rows, **where))
     return None if stats is None else stats["mean"]
 
 
@@ -347,8 +353,8 @@ def against_base(rows: list[dict]) -> list[str]:
         for task in sorted({r["task"] for r in rows}):
             gaps, pooled = [], [0, 0]
             for seed in sorted({r["seed"] for r in rows}):
-                found = {m: [r for r in rows if (r["task"], r["method"], r["setting"], r["seed"])
-                             == (task, m, "in_domain", seed)][:1] for m in (method, RL_BASE[method])}
+                found = {m: evaluations(rows, task=task, method=m, setting="in_domain", seed=seed)
+                         for m in (method, RL_BASE[method])}
                 if not (found[method] and found[RL_BASE[method]]):
                     continue
                 ours, base = found[method][0], found[RL_BASE[method]][0]
@@ -492,8 +498,7 @@ def results(rows: list[dict], tasks) -> str:
         for method in NAMES:
             cells_ = []
             for setting, reach in columns:
-                unique = {r["seed"]: r for r in mine if (r["method"], r["setting"], r["reach"]) == (method, setting, reach)}
-                stats = summary(list(unique.values()))
+                stats = summary(evaluations(mine, method=method, setting=setting, reach=reach))
                 cells_.append("—" if stats is None else f"{100 * stats['mean']:.0f} %" + (
                     f" ({100 * stats['min']:.0f}–{100 * stats['max']:.0f})" if stats["seeds"] > 1 else ""))
             if any(c != "—" for c in cells_):
