@@ -87,7 +87,7 @@ TEST_IMAGE = 32
 TEST_WORLDS = 2
 EXPERT_WORLDS = 4
 EXPERT_HZ = 30.0
-EXPERT_SECONDS = {"usb": 12.0, "pick": 6.0}
+EXPERT_SECONDS = {"usb": 12.0, "pick": 6.0, "card": 10.0}
 EXPERT_KEY = 7
 
 

@@ -102,16 +102,23 @@ def test_native_step_is_pure(runs):
         np.testing.assert_array_equal(x, y)
 
 
-def test_auto_backend_is_native_except_where_c_is_unfaithful():
-    """The cpu preset's "auto" is MuJoCo C for every task but card, which MuJoCo C's box-box collision kicks out
-    of its slot at the read head (see NATIVE_UNSUITED); asking for native there is refused with the reason."""
-    from vital_jax.envs.core import NATIVE_UNSUITED, resolve_impl
+def test_auto_backend_is_native():
+    """The cpu preset's "auto" is MuJoCo C for every task; an unknown backend is refused by name."""
+    from vital_jax.envs.core import resolve_impl
     assert env_preset("cpu").impl == "auto" and env_preset("paper").impl == "warp"
-    assert {t: resolve_impl("auto", t) for t in ("usb", "plug", "key", "card", "pick")} == {
-        "usb": "native", "plug": "native", "key": "native", "card": "warp", "pick": "native"}
-    with pytest.raises(ValueError, match="box-box"):
-        resolve_impl("native", "card")
-    assert set(NATIVE_UNSUITED) == {"card"}
+    assert {registry.default_config(t).impl for t in registry.names()} == {"native"}
+    assert [resolve_impl(i) for i in ("auto", "native", "warp", "jax")] == ["native", "native", "warp", "jax"]
+    with pytest.raises(ValueError, match="'mujoco'"):
+        resolve_impl("mujoco")
+
+
+def test_card_expert_swipes_on_native(expert_runs):
+    """The card on MuJoCo C: the expert's swipes read. With scene.xml's 4 solver iterations they did not (0/8 from
+    the same kind of starts: the unconverged contacts between the slot's walls shook the card out of the slot);
+    the card's world asks for 8 (tasks.make_task)."""
+    run = expert_runs("card")
+    assert run.env.impl == "native" and run.env.mj_model.opt.iterations == 8
+    assert sum(e["success"] for e in run.episodes) >= len(run.episodes) - 1, [e["success"] for e in run.episodes]
 
 
 def test_native_renderer_gives_the_mjx_warp_images():

@@ -305,7 +305,7 @@ def test_card_stripe_faces_the_head_at_yaw_zero(envs):
 def test_the_registry_names_every_task_and_refuses_an_unknown_one():
     assert registry.names() == TASKS == ("usb", "plug", "key", "card", "pick")
     backends = {name: registry.default_config(name).impl for name in registry.names()}
-    assert backends == {"usb": "native", "plug": "native", "key": "native", "card": "warp", "pick": "native"}
+    assert backends == {"usb": "native", "plug": "native", "key": "native", "card": "native", "pick": "native"}
     assert registry.default_config("usb", "paper") == dataclasses.replace(env_preset("paper"), impl="warp")
     with pytest.raises(ValueError, match="unknown task 'peg'.*usb, plug"):
         registry.default_config("peg")

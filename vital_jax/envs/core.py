@@ -43,24 +43,14 @@ HAND_JOINTS = ("hand/hand_x", "hand/hand_y", "hand/hand_z", "hand/hand_yaw")
 SKIN_JOINTS = tuple(f"hand/{name}" for name in tactile.SKIN_JOINTS)
 FINGER_JOINTS = ("hand/left_finger", "hand/right_finger")
 IMPLS = ("auto", "native", "warp", "jax")
-# Tasks whose world MuJoCo C does not simulate faithfully, so "auto" runs them on MJX-Warp and "native" refuses.
-NATIVE_UNSUITED = {
-    "card": "MuJoCo C's box-box collision kicks the 0.76 mm card millimetres sideways in the physics step its "
-            "trailing end passes the slot walls' centre (the read head), so a swipe never reads; MJX-Warp does "
-            "not (README, 'Physics')",
-}
 
 
-def resolve_impl(impl: str, task: str) -> str:
-    """The physics backend `impl` means for `task`: "auto" is "native" (MuJoCo C, the fastest on a CPU) except
-    for the tasks in NATIVE_UNSUITED, which run on "warp"."""
+def resolve_impl(impl: str) -> str:
+    """The physics backend `impl` names: "auto" (the `cpu` preset) is "native", MuJoCo C, the fastest on a CPU and
+    faithful for every task (the card since its world asks for 8 solver iterations: README, "Physics")."""
     if impl not in IMPLS:
         raise ValueError(f"EnvConfig.impl must be one of {IMPLS}, got {impl!r}")
-    if impl == "auto":
-        return "warp" if task in NATIVE_UNSUITED else "native"
-    if impl == "native" and task in NATIVE_UNSUITED:
-        raise ValueError(f"impl='native' cannot run task {task!r}: {NATIVE_UNSUITED[task]}; use 'auto' or 'warp'")
-    return impl
+    return "native" if impl == "auto" else impl
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,8 +60,8 @@ class EnvConfig:
     Attributes:
       impl: physics backend: "warp" (MJX on MuJoCo Warp; the default, and the path for accelerators), "jax"
         (MJX in pure JAX), "native" (MuJoCo C on every CPU core through a callback, `native.py`: the
-        fastest on a CPU, README "Throughput") or "auto" (the `cpu` preset: native, but Warp for the tasks
-        in NATIVE_UNSUITED). `VisuotactileEnv.impl` is the backend it resolved to.
+        fastest on a CPU, README "Throughput") or "auto" (the `cpu` preset: native; `resolve_impl`).
+        `VisuotactileEnv.impl` is the backend it resolved to.
       image_size: side of the square wrist images, pixels.
       third_person_size: side of the square third-person RGB-D images, pixels; 0 renders none.
       render_depth: also return `wrist_depth` (metres along the optical axis). Off by default: no policy reads
@@ -116,8 +106,8 @@ class EnvConfig:
 
 
 def env_preset(name: str) -> EnvConfig:
-    """Returns a fresh EnvConfig: "cpu" (64 px wrist images, MuJoCo C physics where it is faithful: the fastest
-    backend on a CPU, README "Throughput"; `resolve_impl`) or "paper" (128 px, as in the paper, MJX-Warp: the
+    """Returns a fresh EnvConfig: "cpu" (64 px wrist images, MuJoCo C physics: the fastest backend on a CPU,
+    README "Throughput"; `resolve_impl`) or "paper" (128 px, as in the paper, MJX-Warp: the
     accelerator path)."""
     if name == "cpu":
         return EnvConfig(impl="auto", image_size=64)
@@ -157,7 +147,7 @@ class VisuotactileEnv:
     """A task's world on the backend `impl` resolves to (MuJoCo C or MJX). `num_worlds` is the batch the renderer is built for (vmap over exactly that)."""
 
     def __init__(self, task: Task, config: EnvConfig, num_worlds: int = 1, setting: Setting | None = None):
-        self.impl = resolve_impl(config.impl, task.name)
+        self.impl = resolve_impl(config.impl)
         self.setting = setting or get_setting("in_domain")
         self.task = dataclasses.replace(task, world=dataclasses.replace(task.world, scenes=self.setting.scenes))
         self.config, self.num_worlds = config, num_worlds

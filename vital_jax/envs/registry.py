@@ -25,11 +25,11 @@ def names() -> tuple[str, ...]:
 
 def default_config(name: str, preset: str = "cpu") -> EnvConfig:
     """The `preset` EnvConfig ("cpu" or "paper") for task `name`, its physics backend resolved for the task
-    (`resolve_impl`: the cpu preset's "auto" is MuJoCo C, or MJX-Warp for the card)."""
+    (`resolve_impl`: the cpu preset's "auto" is MuJoCo C)."""
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
     config = env_preset(preset)
-    return dataclasses.replace(config, impl=resolve_impl(config.impl, name))
+    return dataclasses.replace(config, impl=resolve_impl(config.impl))
 
 
 def load(name: str, config: EnvConfig | None = None, num_worlds: int = 1, setting: str = "in_domain",

@@ -378,10 +378,14 @@ def _build(name: str) -> Task:
                          start_offset=(0.0, 0.0, 0.03 + 0.10), grip_width=0.004, tips=(("tool/tip", "target/bottom"),),
                          tool_body="tool/key", depth=0.02, clearance=0.0003, episode_seconds=INSERTION_SECONDS, **local)
     if name == "card":
+        # 8 solver iterations, not scene.xml's 4: the card lies between two walls 0.37 mm away with 6-17 contacts,
+        # and at 4 MuJoCo C's Newton solver stops unconverged in 16 % of the steps with contacts; the error
+        # grows into a chatter across the slot that throws the card out of it (the expert swiped 0/8). At 8 the
+        # cap is hit in 0.7 % and the expert swipes 16/16 on C and 8/8 on MJX-Warp (README, "Physics").
         world = WorldSpec(target_file="card_reader.xml", tool_file="card.xml",
                           pairs=_pairs(("card",), ("base",) + CARD_WALLS) + (("tool/card", "green_mat"),)
                           + tuple((f, f"target/{w}") for f in FINGERS for w in CARD_WALLS),
-                          pair_friction=0.2, wrist_camera=CARD_CAMERA)
+                          pair_friction=0.2, wrist_camera=CARD_CAMERA, solver_iterations=8)
         # The paper's card region: a 4 x 4 x 2 cm box in front of the reader (here: before the slot's start).
         return CardSwipe(name=name, world=world, target_body="target/reader", start_site="tool/edge",
                          start_offset=(-0.045, 0.0, 0.027 + 0.03), start_half_extent=(0.02, 0.02, 0.01),

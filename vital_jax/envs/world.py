@@ -89,6 +89,9 @@ class WorldSpec:
       pair_solref: (time constant s, damping ratio) of every pair: 5 ms, near the 4.2 ms timestep, so a part
         pressed by the controller's largest force sinks about 0.1 mm into another (scene.xml turns off
         MuJoCo's refsafe clamp of the time constant to twice the timestep); soft parts may ask for more.
+      solver_iterations: the constraint solver's iteration cap for this world, or None for scene.xml's 4. A world
+        whose contacts need more to converge asks for more (the card: `tasks.make_task`); a cap the solver
+        hits leaves each step's contact forces unconverged, and the error can grow from step to step.
       scenes: cluttered configurations built into the world (hidden until a reset shows one).
       background_image: an image file laid on the mat and the backdrop instead of the green; or None.
       light_diffuse: diffuse intensity of the key light.
@@ -102,6 +105,7 @@ class WorldSpec:
     pairs: tuple[tuple[str, str], ...] = ()
     pair_friction: float = 0.3
     pair_solref: tuple[float, float] = (0.005, 1.0)
+    solver_iterations: int | None = None
     scenes: tuple[SceneVariant, ...] = ()
     background_image: str | None = None
     light_diffuse: float = 0.6
@@ -136,6 +140,8 @@ def build_model(world: WorldSpec) -> mujoco.MjModel:
             spec.material(material).textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "background_image"
             spec.material(material).rgba = [1, 1, 1, 1]
     spec.light("key_light").diffuse = [world.light_diffuse] * 3
+    if world.solver_iterations is not None:
+        spec.option.iterations = world.solver_iterations
     for geom1, geom2 in world.pairs:
         spec.add_pair(geomname1=geom1, geomname2=geom2, condim=3, solref=list(world.pair_solref),
                       friction=[world.pair_friction, world.pair_friction, 0.005, 0.0001, 0.0001])
