@@ -109,13 +109,15 @@ ablation: install
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET)
 
 # The paper's Tables 1-5 (README, "The paper's tables"): every task, 3 seeds, resumable (run it again after an
-# interruption: what is done is skipped); limit it with TASKS=, SEEDS=, TABLES=; writes runs/paper/tables.md.
+# interruption: what is done is skipped); limit it with TASKS=, SEEDS=, TABLES=, METHODS=; writes
+# runs/paper/tables.md.
 TASKS ?= usb plug key card pick
 SEEDS ?= 0 1 2
 TABLES ?= 1 2 3 4 5
+METHODS ?=
 paper: install
 	$(PY) experiments/paper_tables.py --out runs/paper --preset $(PRESET) --tasks $(TASKS) --seeds $(SEEDS) \
-	    --tables $(TABLES) --episodes $(EVAL_EPISODES)
+	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--methods $(METHODS))
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed

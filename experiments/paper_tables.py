@@ -1,7 +1,7 @@
 """The paper's Tables 1-5 in simulation: trains and evaluates everything they need, resumably, then writes them.
 
   python experiments/paper_tables.py --out runs/paper [--tasks usb plug] [--seeds 0 1 2] [--tables 1 4]
-      [--preset cpu] [--episodes 50] [--plan]          (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4")
+      [--methods vital_bc vital] [--preset cpu] [--episodes 50] [--plan]          (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4")
 
 Per task, under OUT/TASK/: `demos/` (32 expert demonstrations, 6 Hz; one set for every seed, as in the
 paper), `METHOD/seedS/` (BC: baku, visk, vital_bc, baku_semantic, each seed a whole run and all of a
@@ -134,9 +134,10 @@ def seeds_to_train(method_dir: Path, seeds) -> tuple[list[int], tuple[Path, ...]
     return [s for s, marker in zip(seeds, markers) if not marker.exists()], markers
 
 
-def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int) -> list[Job]:
-    """The jobs the chosen tables need, in an order that respects their dependencies."""
-    needed = cells(tables, tasks)
+def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=None) -> list[Job]:
+    """The jobs the chosen tables need, in an order that respects their dependencies; with `methods`, only the
+    cells of those methods (and the BC runs their residuals start from)."""
+    needed = [c for c in cells(tables, tasks) if methods is None or c[2] in methods]
     jobs = []
     for task in [t for t in TASKS if t in {c[1] for c in needed}]:
         root = out / task
@@ -525,6 +526,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--tables", nargs="+", type=int, default=sorted(TABLES), choices=sorted(TABLES))
+    parser.add_argument("--methods", nargs="+", default=None, choices=sorted(NAMES),
+                        help="run only these methods' cells (and their bases); the tables read every method")
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per cell and seed")
     parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
@@ -541,8 +544,12 @@ def main() -> None:
     check_seeds(parser, args.seeds)
     if args.episodes < 1:
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+    unused = sorted(set(args.methods or ()) - {c[2] for c in cells(args.tables, args.tasks)})
+    if unused:
+        parser.error(f"--methods {' '.join(unused)}: no cell of tables {' '.join(map(str, args.tables))} on "
+                     f"{' '.join(args.tasks)} has it")
     log = setup_logging()
-    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes)
+    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.methods)
     if args.plan:
         for job in jobs:
             print(f"{'done' if job.done() else 'todo'}  {job.name}")
