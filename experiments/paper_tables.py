@@ -1,7 +1,8 @@
 """The paper's Tables 1-5 in simulation: trains and evaluates everything they need, resumably, then writes them.
 
   python experiments/paper_tables.py --out runs/paper [--tasks usb plug] [--seeds 0 1 2] [--tables 1 4]
-      [--methods vital_bc vital] [--preset cpu] [--episodes 50] [--plan]          (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4")
+      [--methods vital_bc vital] [--preset cpu] [--episodes 50] [--plan]
+  (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4" METHODS="vital_bc vital")
 
 Per task, under OUT/TASK/: `demos/` (32 expert demonstrations, 6 Hz; one set for every seed, as in the
 paper), `METHOD/seedS/` (BC: baku, visk, vital_bc, baku_semantic, each seed a whole run and all of a
