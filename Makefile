@@ -117,7 +117,7 @@ TABLES ?= 1 2 3 4 5
 METHODS ?=
 paper: install
 	$(PY) experiments/paper_tables.py --out runs/paper --preset $(PRESET) --tasks $(TASKS) --seeds $(SEEDS) \
-	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--methods $(METHODS))
+	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--rows $(METHODS))
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed

@@ -1,7 +1,7 @@
 """The paper's Tables 1-5 in simulation: trains and evaluates everything they need, resumably, then writes them.
 
   python experiments/paper_tables.py --out runs/paper [--tasks usb plug] [--seeds 0 1 2] [--tables 1 4]
-      [--methods vital_bc vital] [--preset cpu] [--episodes 50] [--plan]
+      [--rows vital_bc vital] [--preset cpu] [--episodes 50] [--plan]
   (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4" METHODS="vital_bc vital")
 
 Per task, under OUT/TASK/: `demos/` (32 expert demonstrations, 6 Hz; one set for every seed, as in the
@@ -527,8 +527,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--tables", nargs="+", type=int, default=sorted(TABLES), choices=sorted(TABLES))
-    parser.add_argument("--methods", nargs="+", default=None, choices=sorted(NAMES),
-                        help="run only these methods' cells (and their bases); the tables read every method")
+    parser.add_argument("--rows", nargs="+", default=None, choices=sorted(NAMES),
+                        help="run only these rows' cells (the tables' methods, visual_residual among them: not a "
+                             "trainer's --method) and the BC runs they start from; the tables read every row")
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per cell and seed")
     parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
@@ -545,12 +546,12 @@ def main() -> None:
     check_seeds(parser, args.seeds)
     if args.episodes < 1:
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
-    unused = sorted(set(args.methods or ()) - {c[2] for c in cells(args.tables, args.tasks)})
+    unused = sorted(set(args.rows or ()) - {c[2] for c in cells(args.tables, args.tasks)})
     if unused:
-        parser.error(f"--methods {' '.join(unused)}: no cell of tables {' '.join(map(str, args.tables))} on "
+        parser.error(f"--rows {' '.join(unused)}: no cell of tables {' '.join(map(str, args.tables))} on "
                      f"{' '.join(args.tasks)} has it")
     log = setup_logging()
-    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.methods)
+    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.rows)
     if args.plan:
         for job in jobs:
             print(f"{'done' if job.done() else 'todo'}  {job.name}")

@@ -52,7 +52,7 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     again, args = baku_eval()
     assert args["--setting"] == ["spatial_scene"] and not again.done()
     assert {j.kind for j in paper_tables.plan(tmp_path, ["card"], [0], [5], "cpu", 10)} >= {"localiser", "eval_far"}
-    # --methods: only those cells, with the BC run a residual starts from
+    # --rows: only those cells, with the BC run a residual starts from
     only = [j.name for j in paper_tables.plan(tmp_path / "m", ["usb"], [1, 2], [1, 2], "cpu", 50, ["vital"])]
     assert only == ["usb: demonstrations", "usb: vital_bc seeds 1 2", "usb: vital seeds 1 2",
                     "usb: eval vital seeds 1 2 in_domain scene spatial"]
@@ -214,8 +214,8 @@ def test_perturb_refuses_bad_axes_and_a_bad_noise_before_any_work(tmp_path):
 
 def test_a_method_no_chosen_table_has_is_refused(tmp_path):
     done = subprocess.run([sys.executable, paper_tables.__file__, "--out", str(tmp_path), "--tables", "4",
-                           "--methods", "vital", "rlpd", "--plan"], capture_output=True, text=True)
-    assert done.returncode == 2 and "--methods rlpd: no cell of tables 4 on usb plug key card pick" in done.stderr
+                           "--rows", "vital", "rlpd", "--plan"], capture_output=True, text=True)
+    assert done.returncode == 2 and "--rows rlpd: no cell of tables 4 on usb plug key card pick" in done.stderr
     assert not any(tmp_path.iterdir())
 
 
