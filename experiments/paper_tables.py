@@ -312,7 +312,8 @@ def rate(rows, **where) -> float | None:
     return None if stats is None else stats["mean"]
 
 
-def markdown(rows: list[dict], tables, tasks) -> str:
+def markdown(rows: list[dict], tables, tasks, dips: list[str] = ()) -> str:
+    """tables.md: the chosen tables, the claims, each residual against its base and `dips` (`online_dips`)."""
     lines = ["# The paper's tables in simulation", "",
              "Each cell: the paper's result (x/n), then ours: the mean success rate over seeds (min-max over "
              "seeds; a 95 % Wilson interval over the pooled episodes; how many seeds).", ""]
@@ -342,6 +343,8 @@ def markdown(rows: list[dict], tables, tasks) -> str:
               "from, those only its base did, and the exact sign test's two-sided p of that split (small: the "
               "difference is unlikely to be the episodes' luck).", ""]
     lines += [f"- {line}" for line in against_base(rows)] + [""]
+    if dips:
+        lines += [DIPS_HEAD, ""] + [f"- {line}" for line in dips] + [""]
     return "\n".join(lines)
 
 
@@ -444,6 +447,39 @@ def windowed_success(records_: list[dict], window: int = CURVE_WINDOW) -> tuple[
     return steps, rates
 
 
+def online_records(metrics: Path) -> list[dict]:
+    """The records of an RL run's metrics.jsonl that count online episodes."""
+    return [r for r in map(json.loads, metrics.read_text().splitlines()) if "success_rate" in r]
+
+
+def online_dips(out: Path, tasks, seeds) -> list[str]:
+    """Item 5's "no collapse far below the base on the way", per ViTaL seed that has metrics: the lowest point
+    of its online curve (`windowed_success`) and where it lies, its last point, and its base's evaluated
+    in-domain rate. The online episodes explore and the evaluation does not; noise of the exploration's size
+    alone costs the usb and plug bases half their successes or more (README, "What the residual changes"),
+    so a dip below the base is a collapse only where it lies far below what that noise explains."""
+    lines = []
+    for task in tasks:
+        for seed in seeds:
+            metrics = out / task / "vital" / f"seed{seed}" / "metrics.jsonl"
+            steps, rates = windowed_success(online_records(metrics)) if metrics.exists() else ([], [])
+            if not rates:
+                continue
+            low = rates.index(min(rates))
+            text = (f"{task} seed {seed}: lowest {100 * rates[low]:.0f}% at {steps[low] / 1000:.1f}k env steps, "
+                    f"last {100 * rates[-1]:.0f}% at {steps[-1] / 1000:.1f}k")
+            base = eval_path(out, task, "vital_bc", seed, "in_domain", None)
+            if base.exists():
+                result = json.loads(base.read_text())
+                text += f"; its base evaluated {100 * result['successes'] / result['episodes']:.0f}%"
+            lines.append(text)
+    return lines
+
+
+DIPS_HEAD = ("ViTaL's online success on the way (item 5's collapse; windows of {} iterations, with the exploration "
+             "noise, beside its base's deterministic evaluation):".format(CURVE_WINDOW * 10))
+
+
 def curves(out: Path, tasks, seeds, path: Path) -> bool:
     """Online success rate per seed of ViTaL and RLPD (from their metrics.jsonl, pooled over windows of
     episodes: `windowed_success`), beside each seed's base policy, ViTaL-BC, evaluated in-domain (dashed;
@@ -460,9 +496,7 @@ def curves(out: Path, tasks, seeds, path: Path) -> bool:
     figure, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 3.5), squeeze=False)
     for axis, task in zip(axes[0], shown):
         for _, method, seed, metrics in [r for r in runs if r[0] == task]:
-            records_ = [json.loads(line) for line in metrics.read_text().splitlines()]
-            records_ = [r for r in records_ if "success_rate" in r]
-            axis.plot(*windowed_success(records_), color="C0" if method == "vital" else "C1",
+            axis.plot(*windowed_success(online_records(metrics)), color="C0" if method == "vital" else "C1",
                       alpha=0.5 + 0.15 * seed, label=f"{NAMES[method]} seed {seed}")
         for seed in seeds:
             base = eval_path(out, task, "vital_bc", seed, "in_domain", None)
@@ -485,10 +519,10 @@ README_BEGIN = "<!-- paper_tables.py --readme: begin (generated from tables.json
 README_END = "<!-- paper_tables.py --readme: end -->"
 
 
-def results(rows: list[dict], tasks) -> str:
+def results(rows: list[dict], tasks, dips: list[str] = ()) -> str:
     """The measured cells compactly, one table per task (methods by settings, each cell the mean over seeds
     with the min-max when there are several), then the claims and the residuals against their bases: what
-    the README's results section shows (`--readme`)."""
+    the README's results section shows (`--readme`); then `dips` (`online_dips`)."""
     lines = []
     for task in [t for t in tasks if any(r["task"] == t for r in rows)]:
         mine = [r for r in rows if r["task"] == task]
@@ -509,6 +543,8 @@ def results(rows: list[dict], tasks) -> str:
     lines += ["The paper's four claims:", ""] + [f"- {c}" for c in claims(rows)] + [""]
     lines += ["Residual RL against its base, in-domain, from the same starts (item 5 of the tables issue):", ""]
     lines += [f"- {line}" for line in against_base(rows)]
+    if dips:
+        lines += ["", DIPS_HEAD, ""] + [f"- {line}" for line in dips]
     return "\n".join(lines) + "\n"
 
 
@@ -563,11 +599,12 @@ def main() -> None:
     def write_tables(job=None) -> None:
         """The tables from every evaluation so far (after each job: a stopped sweep leaves its results)."""
         rows = records(args.out, args.tasks, args.seeds, args.tables)
+        dips = online_dips(args.out, args.tasks, args.seeds)
         write_json(args.out / "tables.json", rows)
-        (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks))
-        (args.out / "results.md").write_text(results(rows, args.tasks))
+        (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks, dips))
+        (args.out / "results.md").write_text(results(rows, args.tasks, dips))
         if args.readme is not None:
-            splice_readme(args.readme, results(rows, args.tasks))
+            splice_readme(args.readme, results(rows, args.tasks, dips))
         if (job is None or job.kind in ("rl", "rlpd")) and curves(args.out, args.tasks, args.seeds,
                                                                  args.out / "curves.png"):
             log.info("wrote %s", args.out / "curves.png")

@@ -154,7 +154,7 @@ def test_eval_of_several_runs_and_settings_needs_a_json_name_for_each():
     assert done.returncode == 2 and "--json: 1 files for 2 runs; give one per --run" in done.stderr
 
 
-def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_their_base():
+def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_their_base(tmp_path):
     records = [{"env_steps": 80 * (i + 1), "episodes": e, "success_rate": r}
                for i, (e, r) in enumerate([(0, 0.0), (2, 0.5), (1, 1.0), (0, 0.0), (3, 0.0)])]
     steps, rates = paper_tables.windowed_success(records, window=2)
@@ -166,6 +166,19 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
                                                               ("vital_bc", 1, 6), ("baku", 0, 10)]]
     assert paper_tables.against_base(rows) == [
         "ViTaL on ViTaL-BC, usb: seed 0 30% vs 20% (+10), seed 1 8% vs 12% (-4)"]
+    # The online dips: per ViTaL seed with metrics, the lowest windowed point, the last, and its base's rate.
+    runs = tmp_path / "runs"
+    for seed, window_rates in [(0, [(2, 0.5), (2, 0.0), (4, 0.25)]), (1, [(1, 1.0)])]:
+        (runs / "usb" / "vital" / f"seed{seed}").mkdir(parents=True)
+        (runs / "usb" / "vital" / f"seed{seed}" / "metrics.jsonl").write_text("".join(
+            json.dumps({"env_steps": 800 * (i + 1), "episodes": e, "success_rate": r}) + "\n"
+            for i, (e, r) in enumerate([(0, 0.0)] * (paper_tables.CURVE_WINDOW - 1) + window_rates)))
+    (runs / "usb" / "eval").mkdir()
+    (runs / "usb" / "eval" / "vital_bc_seed0_in_domain.json").write_text(json.dumps({"episodes": 50, "successes": 10}))
+    # seed 0's windows end at records 20, 21, 22: 1 of 2, 1 of 4, 2 of 8 successes; seed 1 has no base evaluated
+    assert paper_tables.online_dips(runs, ["usb", "plug"], [0, 1, 2]) == [
+        "usb seed 0: lowest 25% at 16.8k env steps, last 25% at 17.6k; its base evaluated 20%",
+        "usb seed 1: lowest 100% at 16.0k env steps, last 100% at 16.0k"]
 
 
 def test_residual_and_base_are_paired_start_by_start_with_an_exact_sign_test(tmp_path):
