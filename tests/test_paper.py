@@ -174,7 +174,8 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
             json.dumps({"env_steps": 800 * (i + 1), "episodes": e, "success_rate": r}) + "\n"
             for i, (e, r) in enumerate([(0, 0.0)] * (paper_tables.CURVE_WINDOW - 1) + window_rates)))
     (runs / "usb" / "eval").mkdir()
-    (runs / "usb" / "eval" / "vital_bc_seed0_in_domain.json").write_text(json.dumps({"episodes": 50, "successes": 10}))
+    base = runs / "usb" / "eval" / "vital_bc_seed0_in_domain.json"
+    base.write_text(json.dumps({"episodes": 50, "successes": 10}))
     # seed 0's windows end at records 20, 21, 22: 1 of 2, 1 of 4, 2 of 8 successes; seed 1 has no base evaluated
     assert paper_tables.online_dips(runs, ["usb", "plug"], [0, 1, 2]) == [
         "usb seed 0: lowest 25% at 16.8k env steps, last 25% at 17.6k; its base evaluated 20%",
