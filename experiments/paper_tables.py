@@ -319,8 +319,7 @@ def markdown(rows: list[dict], tables, tasks, dips: list[str] = ()) -> str:
              "seeds; a 95 % Wilson interval over the pooled episodes; how many seeds).", ""]
     for table in tables:
         table_tasks = [t for t in TABLES[table][0] if t in tasks]
-        columns = sorted({(s, r) for _, s, r in TABLES[table][1]}, key=lambda c: [x for _, x, _ in
-                                                                               TABLES[table][1]].index(c[0]))
+        columns = list(dict.fromkeys((s, r) for _, s, r in TABLES[table][1]))  # in the table's order, deterministic
         lines += [f"## Table {table}", ""]
         for setting, reach in columns:
             methods = [m for m, s, r in TABLES[table][1] if (s, r) == (setting, reach)]
@@ -447,6 +446,15 @@ def windowed_success(records_: list[dict], window: int = CURVE_WINDOW) -> tuple[
     return steps, rates
 
 
+def base_rate(out: Path, task: str, seed: int) -> float | None:
+    """ViTaL-BC's evaluated in-domain success rate for this task and seed, None if it has not been evaluated."""
+    path = eval_path(out, task, "vital_bc", seed, "in_domain", None)
+    if not path.exists():
+        return None
+    result = json.loads(path.read_text())
+    return result["successes"] / result["episodes"]
+
+
 def online_records(metrics: Path) -> list[dict]:
     """The records of an RL run's metrics.jsonl that count online episodes."""
     return [r for r in map(json.loads, metrics.read_text().splitlines()) if "success_rate" in r]
@@ -468,10 +476,9 @@ def online_dips(out: Path, tasks, seeds) -> list[str]:
             low = rates.index(min(rates))
             text = (f"{task} seed {seed}: lowest {100 * rates[low]:.0f}% at {steps[low] / 1000:.1f}k env steps, "
                     f"last {100 * rates[-1]:.0f}% at {steps[-1] / 1000:.1f}k")
-            base = eval_path(out, task, "vital_bc", seed, "in_domain", None)
-            if base.exists():
-                result = json.loads(base.read_text())
-                text += f"; its base evaluated {100 * result['successes'] / result['episodes']:.0f}%"
+            base = base_rate(out, task, seed)
+            if base is not None:
+                text += f"; its base evaluated {100 * base:.0f}%"
             lines.append(text)
     return lines
 
@@ -499,10 +506,9 @@ def curves(out: Path, tasks, seeds, path: Path) -> bool:
             axis.plot(*windowed_success(online_records(metrics)), color="C0" if method == "vital" else "C1",
                       alpha=0.5 + 0.15 * seed, label=f"{NAMES[method]} seed {seed}")
         for seed in seeds:
-            base = eval_path(out, task, "vital_bc", seed, "in_domain", None)
-            if base.exists():
-                result = json.loads(base.read_text())
-                axis.axhline(result["successes"] / result["episodes"], color="C2", linestyle="--",
+            base = base_rate(out, task, seed)
+            if base is not None:
+                axis.axhline(base, color="C2", linestyle="--",
                              alpha=0.5 + 0.15 * seed, label=f"ViTaL-BC seed {seed}, evaluated")
         axis.set(title=task, xlabel="environment steps",
                  ylabel=f"online success (last {CURVE_WINDOW * 10} iterations)", ylim=(0, 1))
@@ -602,9 +608,10 @@ def main() -> None:
         dips = online_dips(args.out, args.tasks, args.seeds)
         write_json(args.out / "tables.json", rows)
         (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks, dips))
-        (args.out / "results.md").write_text(results(rows, args.tasks, dips))
+        compact = results(rows, args.tasks, dips)
+        (args.out / "results.md").write_text(compact)
         if args.readme is not None:
-            splice_readme(args.readme, results(rows, args.tasks, dips))
+            splice_readme(args.readme, compact)
         if (job is None or job.kind in ("rl", "rlpd")) and curves(args.out, args.tasks, args.seeds,
                                                                  args.out / "curves.png"):
             log.info("wrote %s", args.out / "curves.png")
