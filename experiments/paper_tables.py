@@ -197,7 +197,9 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
 
 def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambda job: None) -> None:
     """Runs the jobs not done, in order, each with its output in log_dir; stops at the first failure, naming
-    the job and its log. Prints progress and the estimated time left; calls `after(job)` when a job is done."""
+    the job and its log. Prints progress and the estimated time left: the first estimate scaled by how long the
+    jobs run from their start took against theirs (a resumed job's time is left out of that ratio: it finishes
+    early); calls `after(job)` when a job is done."""
     log_dir.mkdir(parents=True, exist_ok=True)
     todo = [j for j in jobs if not j.done()]
     log.info("%d of %d jobs done; %d to run, about %.0f min by the first estimate", len(jobs) - len(todo),
@@ -207,6 +209,8 @@ def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambd
         left = sum(j.estimate_s for j in todo[index:]) * (spent / estimated if estimated else 1.0)
         log.info("[%d/%d] %s (about %.0f min left)", index + 1, len(todo), job.name, left / 60)
         path = log_dir / (job.name.replace(": ", "_").replace(" ", "_") + ".log")
+        resumed = path.exists()  # an earlier attempt ran part of it: its time says nothing of the estimate
+        expected = job.estimate_s  # before it runs: the estimate counts the outputs still missing
         started = time.time()
         with path.open("a") as output:
             for command in job.commands:
@@ -219,8 +223,9 @@ def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambd
         if not job.done():
             missing = [str(p) for p in job.outputs if not p.exists()]
             raise SystemExit(f"{job.name}: finished but did not write {missing}; its output: {path}")
-        spent += time.time() - started
-        estimated += job.estimate_s
+        if not resumed:
+            spent += time.time() - started
+            estimated += expected
         log.info("%s: done in %.1f min", job.name, (time.time() - started) / 60)
         after(job)
 

@@ -246,3 +246,30 @@ def test_rl_seeds_in_one_process_are_checked_before_any_work(tmp_path):
                            (["0", "--seed-batch", "0"], "--seed-batch 0: at least 1, with --seeds")]:
         done = subprocess.run(command + seeds, capture_output=True, text=True)
         assert done.returncode == 2 and message in done.stderr, (seeds, done.stderr)
+
+
+def test_time_left_scales_the_first_estimate_by_fresh_jobs_only(tmp_path, monkeypatch):
+    """A resumed job finishes early, so its time must not shrink the estimate; a fresh job's does scale it,
+    by its estimate taken before it ran (counting the seeds it was to train)."""
+    clock = [0.0]
+    monkeypatch.setattr(paper_tables.time, "time", lambda: clock[0])
+    jobs = [paper_tables.Job(name, "bc", (("train", name),), tuple(tmp_path / name / f"seed{s}" for s in (0, 1)))
+            for name in ("a", "b", "c")]
+
+    def run(command, stdout, stderr):
+        clock[0] += {"a": 6.0, "b": 300.0, "c": 0.0}[command[1]]  # b: half its estimate of 2 x 300 s
+        for p in jobs[" abc".index(command[1]) - 1].outputs:
+            p.mkdir(parents=True)
+        return subprocess.CompletedProcess(command, 0)
+
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "a.log").write_text("an earlier attempt\n")  # a was interrupted before
+    messages = []
+
+    class Log:
+        def info(self, text, *args):
+            messages.append(text % args)
+
+    paper_tables.execute(jobs, tmp_path / "logs", Log(), run)
+    lefts = [m for m in messages if m.startswith("[")]
+    assert lefts == ["[1/3] a (about 30 min left)", "[2/3] b (about 20 min left)", "[3/3] c (about 5 min left)"]
