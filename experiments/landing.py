@@ -7,7 +7,9 @@ it presses — for a trained policy and for the demonstrations it was cloned fro
 Per episode: `lateral_at_touch_mm`, the tool point's distance from the hole's axis at the first observation
 whose touch memory says touched (`vital_jax.spaces.touch_memory_update`); `search_mm`, the largest lateral
 move the memory holds after it; `peak_uT`, the strongest tactile channel; `min_height_mm`, the tool point's
-lowest height over the hole's bottom (the task's depth: still on the rim; 0: seated); `success`. With
+lowest height over the hole's bottom (the task's depth: still on the rim; 0: seated); `max_height_mm`, its
+highest (pick: the block's highest lift, against -50 mm at rest and 0 at the goal); `final_height_mm`, at the
+episode's last observation (its success, or the time limit); `success`. With
 --data the same for the demonstrations (their privileged poses). Prints medians and writes every episode.
 With --noiseless-skin the worlds' skin reads without noise or drift. With --ensemble-m (a BC run) the policy
 is measured once per rule for acting on its chunks: "off" (the newest chunk's first action) or a temporal
@@ -33,7 +35,9 @@ def episode_record(tactile, touch, tool_pos, goal_pos, success) -> dict:
     first = int(touched[0]) if len(touched) else None
     return {"touched_at": first, "lateral_at_touch_mm": None if first is None else 1e3 * float(lateral[first]),
             "search_mm": 1e3 * float(np.abs(touch[:, 1:3]).max()), "peak_uT": float(np.abs(tactile).max()),
-            "min_height_mm": 1e3 * float((tool_pos[:, 2] - goal_pos[:, 2]).min()), "success": bool(success)}
+            "min_height_mm": 1e3 * float((tool_pos[:, 2] - goal_pos[:, 2]).min()),
+            "max_height_mm": 1e3 * float((tool_pos[:, 2] - goal_pos[:, 2]).max()),
+            "final_height_mm": 1e3 * float(tool_pos[-1, 2] - goal_pos[-1, 2]), "success": bool(success)}
 
 
 def summary(records: list[dict]) -> dict:
@@ -42,7 +46,8 @@ def summary(records: list[dict]) -> dict:
         return float(np.median(values)) if values else None
     return {"episodes": len(records), "successes": sum(r["success"] for r in records),
             "touched": sum(r["touched_at"] is not None for r in records),
-            **{f"median_{k}": median(k) for k in ("lateral_at_touch_mm", "search_mm", "peak_uT", "min_height_mm")}}
+            **{f"median_{k}": median(k) for k in ("lateral_at_touch_mm", "search_mm", "peak_uT", "min_height_mm",
+                                                      "max_height_mm", "final_height_mm")}}
 
 
 def build_parser() -> argparse.ArgumentParser:

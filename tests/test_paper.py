@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
@@ -273,3 +274,20 @@ def test_time_left_scales_the_first_estimate_by_fresh_jobs_only(tmp_path, monkey
     paper_tables.execute(jobs, tmp_path / "logs", Log(), run)
     lefts = [m for m in messages if m.startswith("[")]
     assert lefts == ["[1/3] a (about 30 min left)", "[2/3] b (about 20 min left)", "[3/3] c (about 5 min left)"]
+
+
+def test_landing_record_reads_heights_lateral_and_touch_from_a_hand_made_episode():
+    """A block lifted 30 mm then dropped back (pick's failure): its highest, last and lowest height over the
+    goal, and the lateral offset at the first touched observation, as written out by hand."""
+    import landing
+    z = np.array([-50.0, -50.0, -35.0, -20.0, -35.0, -49.0]) * 1e-3  # over the goal, which is at z = 0
+    tool = np.stack([np.full(6, 0.003), np.full(6, 0.004), z], axis=1)
+    goal = np.zeros((6, 3))
+    touch = np.zeros((6, 3))
+    touch[2:, 0] = 1.0  # touched from observation 2
+    touch[3, 1] = -0.002
+    record = landing.episode_record(np.full((6, 2), -7.0), touch, tool, goal, False)
+    assert record["touched_at"] == 2 and record["success"] is False
+    assert record["lateral_at_touch_mm"] == pytest.approx(5.0)  # the 3-4-5 offset
+    assert record["search_mm"] == pytest.approx(2.0) and record["peak_uT"] == pytest.approx(7.0)
+    assert (record["min_height_mm"], record["max_height_mm"], record["final_height_mm"]) == pytest.approx((-50, -20, -49))
