@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import math
 import subprocess
@@ -451,9 +452,10 @@ def windowed_success(records_: list[dict], window: int = CURVE_WINDOW) -> tuple[
     return steps, rates
 
 
-def base_rate(out: Path, task: str, seed: int) -> float | None:
-    """ViTaL-BC's evaluated in-domain success rate for this task and seed, None if it has not been evaluated."""
-    path = eval_path(out, task, "vital_bc", seed, "in_domain", None)
+def base_rate(out: Path, task: str, seed: int, method: str = "vital_bc") -> float | None:
+    """A BC method's (ViTaL-BC's) evaluated in-domain success rate for this task and seed, None if it has not
+    been evaluated."""
+    path = eval_path(out, task, method, seed, "in_domain", None)
     if not path.exists():
         return None
     result = json.loads(path.read_text())
@@ -466,30 +468,30 @@ def online_records(metrics: Path) -> list[dict]:
 
 
 def online_dips(out: Path, tasks, seeds) -> list[str]:
-    """Item 5's "no collapse far below the base on the way", per ViTaL seed that has metrics: the lowest point
-    of its online curve (`windowed_success`) and where it lies, its last point, and its base's evaluated
-    in-domain rate. The online episodes explore and the evaluation does not; noise of the exploration's size
-    alone costs the usb and plug bases half their successes or more (README, "What the residual changes"),
-    so a dip below the base is a collapse only where it lies far below what that noise explains."""
+    """Item 5's "no collapse far below the base on the way", per seed of each residual (ViTaL on ViTaL-BC, the
+    visual residual on BAKU) that has metrics: the lowest point of its online curve (`windowed_success`) and
+    where it lies, its last point, and its base's evaluated in-domain rate. The online episodes explore and the
+    evaluation does not; noise of the exploration's size alone costs the usb and plug bases half their successes
+    or more (README, "What the residual changes"), so a dip below the base is a collapse only where it lies far
+    below what that noise explains."""
     lines = []
-    for task in tasks:
-        for seed in seeds:
-            metrics = out / task / "vital" / f"seed{seed}" / "metrics.jsonl"
-            steps, rates = windowed_success(online_records(metrics)) if metrics.exists() else ([], [])
-            if not rates:
-                continue
-            low = rates.index(min(rates))
-            text = (f"{task} seed {seed}: lowest {100 * rates[low]:.0f}% at {steps[low] / 1000:.1f}k env steps, "
-                    f"last {100 * rates[-1]:.0f}% at {steps[-1] / 1000:.1f}k")
-            base = base_rate(out, task, seed)
-            if base is not None:
-                text += f"; its base evaluated {100 * base:.0f}%"
-            lines.append(text)
+    for task, method, seed in itertools.product(tasks, ("vital", "visual_residual"), seeds):
+        metrics = out / task / method / f"seed{seed}" / "metrics.jsonl"
+        steps, rates = windowed_success(online_records(metrics)) if metrics.exists() else ([], [])
+        if not rates:
+            continue
+        low = rates.index(min(rates))
+        text = (f"{NAMES[method]}, {task} seed {seed}: lowest {100 * rates[low]:.0f}% at {steps[low] / 1000:.1f}k "
+                f"env steps, last {100 * rates[-1]:.0f}% at {steps[-1] / 1000:.1f}k")
+        base = base_rate(out, task, seed, RL_BASE[method])
+        if base is not None:
+            text += f"; its base, {NAMES[RL_BASE[method]]}, evaluated {100 * base:.0f}%"
+        lines.append(text)
     return lines
 
 
-DIPS_HEAD = ("ViTaL's online success on the way (item 5's collapse; windows of {} iterations, with the exploration "
-             "noise, beside its base's deterministic evaluation):".format(CURVE_WINDOW * 10))
+DIPS_HEAD = ("The residuals' online success on the way (item 5's collapse; windows of {} iterations, with the "
+             "exploration noise, beside its base's deterministic evaluation):".format(CURVE_WINDOW * 10))
 
 
 def curves(out: Path, tasks, seeds, path: Path) -> bool:

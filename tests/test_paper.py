@@ -167,20 +167,26 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
                                                               ("vital_bc", 1, 6), ("baku", 0, 10)]]
     assert paper_tables.against_base(rows) == [
         "ViTaL on ViTaL-BC, usb: seed 0 30% vs 20% (+10), seed 1 8% vs 12% (-4)"]
-    # The online dips: per ViTaL seed with metrics, the lowest windowed point, the last, and its base's rate.
+    # The online dips: per residual seed with metrics, the lowest windowed point, the last, and its base's rate.
     runs = tmp_path / "runs"
-    for seed, window_rates in [(0, [(2, 0.5), (2, 0.0), (4, 0.25)]), (1, [(1, 1.0)])]:
-        (runs / "usb" / "vital" / f"seed{seed}").mkdir(parents=True)
-        (runs / "usb" / "vital" / f"seed{seed}" / "metrics.jsonl").write_text("".join(
+    for method, seed, window_rates in [("vital", 0, [(2, 0.5), (2, 0.0), (4, 0.25)]), ("vital", 1, [(1, 1.0)]),
+                                       ("visual_residual", 1, [(4, 0.5), (4, 0.0)])]:
+        (runs / "usb" / method / f"seed{seed}").mkdir(parents=True)
+        (runs / "usb" / method / f"seed{seed}" / "metrics.jsonl").write_text("".join(
             json.dumps({"env_steps": 800 * (i + 1), "episodes": e, "success_rate": r}) + "\n"
             for i, (e, r) in enumerate([(0, 0.0)] * (paper_tables.CURVE_WINDOW - 1) + window_rates)))
     (runs / "usb" / "eval").mkdir()
-    base = runs / "usb" / "eval" / "vital_bc_seed0_in_domain.json"
-    base.write_text(json.dumps({"episodes": 50, "successes": 10}))
-    # seed 0's windows end at records 20, 21, 22: 1 of 2, 1 of 4, 2 of 8 successes; seed 1 has no base evaluated
+    for name, successes in [("vital_bc_seed0", 10), ("baku_seed1", 26), ("vital_bc_seed1_scene", 40)]:
+        setting = "" if name.endswith("scene") else "_in_domain"  # a scene evaluation is not the base's rate
+        path = runs / "usb" / "eval" / f"{name}{setting}.json"
+        path.write_text(json.dumps({"episodes": 50, "successes": successes}))
+    # ViTaL seed 0's windows end at records 20, 21, 22: 1 of 2, 1 of 4, 2 of 8 successes; seed 1 has no base
+    # evaluated in-domain; the visual residual's base is BAKU's seed 1 (windows: 2 of 4, then 2 of 8)
     assert paper_tables.online_dips(runs, ["usb", "plug"], [0, 1, 2]) == [
-        "usb seed 0: lowest 25% at 16.8k env steps, last 25% at 17.6k; its base evaluated 20%",
-        "usb seed 1: lowest 100% at 16.0k env steps, last 100% at 16.0k"]
+        "ViTaL, usb seed 0: lowest 25% at 16.8k env steps, last 25% at 17.6k; its base, ViTaL-BC, evaluated 20%",
+        "ViTaL, usb seed 1: lowest 100% at 16.0k env steps, last 100% at 16.0k",
+        "visual BC + residual RL, usb seed 1: lowest 25% at 16.8k env steps, last 25% at 16.8k; its base, BAKU, "
+        "evaluated 52%"]
 
 
 def test_residual_and_base_are_paired_start_by_start_with_an_exact_sign_test(tmp_path):
@@ -290,4 +296,5 @@ def test_landing_record_reads_heights_lateral_and_touch_from_a_hand_made_episode
     assert record["touched_at"] == 2 and record["success"] is False
     assert record["lateral_at_touch_mm"] == pytest.approx(5.0)  # the 3-4-5 offset
     assert record["search_mm"] == pytest.approx(2.0) and record["peak_uT"] == pytest.approx(7.0)
-    assert (record["min_height_mm"], record["max_height_mm"], record["final_height_mm"]) == pytest.approx((-50, -20, -49))
+    heights = (record["min_height_mm"], record["max_height_mm"], record["final_height_mm"])
+    assert heights == pytest.approx((-50, -20, -49))
