@@ -150,22 +150,6 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
             script("collect", "--task", task, "--episodes", 32, "--preset", preset, "--out", root / "demos_30hz"),
             script("subsample", "--data", root / "demos_30hz", "--hz", 6, "--out", demos)),
             (demos / "metadata.json",)))
-        for method in bc_methods:
-            todo, markers = seeds_to_train(root / method, seeds)
-            # No evaluations during training: the tables' own (below) are what the runs are judged by.
-            jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}", "bc",
-                            (script("train_bc", "--task", task, "--method", method, "--preset", preset, "--data",
-                                    demos, "--out", root / method, "--seeds", *(todo or seeds),
-                                    "--set", "eval_every=0"),), markers, markers))
-        for method in [m for m in ("vital", "visual_residual", "rlpd") if m in methods]:
-            # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compiled
-            # iteration vmapped over them (train_rl.py --seed-batch, default all).
-            todo, markers = seeds_to_train(root / method, seeds)
-            jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}",
-                            "rlpd" if method == "rlpd" else "rl",
-                            (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
-                                    "--preset", preset, "--bc", root / RL_BASE[method], "--out", root / method,
-                                    "--seeds", *(todo or seeds)),), markers, markers))
         if any(c[4] == "learned" for c in needed if c[1] == task):
             localiser = root / "localiser"
             # train_localiser.py does not resume (5 minutes): a killed one starts over.
@@ -180,20 +164,46 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
         for _, _, method, setting, reach in sorted({c for c in needed if c[1] == task}, key=str):
             if setting not in groups.setdefault((method, reach), []):
                 groups[(method, reach)].append(setting)
-        for (method, reach), settings in sorted(groups.items(), key=str):
-            paths = {(seed, s): eval_path(out, task, method, seed, s, reach) for seed in seeds for s in settings}
-            missing = [key for key, path in paths.items() if not path.exists()] or list(paths)
-            todo_seeds = sorted({seed for seed, _ in missing})
-            todo = [s for s in settings if any(setting == s for _, setting in missing)]
-            extra = ("--reach", reach) + (("--localiser", root / "localiser") if reach == "learned" else ())
-            jobs.append(Job(f"{task}: eval {method} seeds {' '.join(map(str, todo_seeds))} {' '.join(todo)}"
-                            f"{' ' + reach if reach else ''}", "eval_far" if reach else "eval",
-                            (script("eval", "--run", *(root / method / f"seed{seed}" for seed in todo_seeds),
-                                    "--setting", *todo, "--episodes", episodes, "--json",
-                                    *(eval_path(out, task, method, seed, "{setting}", reach) for seed in todo_seeds),
-                                    *(extra if reach else ())),),
-                            tuple(paths.values())))
+        # Each method's evaluations right after its training (the BC runs first: the residuals start from
+        # them), so a sweep stopped part of the way through a task has already tabled what it trained.
+        rl_methods = [m for m in ("vital", "visual_residual", "rlpd") if m in methods]
+        for method in bc_methods + rl_methods:
+            todo, markers = seeds_to_train(root / method, seeds)
+            if method in BC_METHODS:
+                # No evaluations during training: the tables' own (after it) are what the runs are judged by.
+                jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}", "bc",
+                                (script("train_bc", "--task", task, "--method", method, "--preset", preset, "--data",
+                                        demos, "--out", root / method, "--seeds", *(todo or seeds),
+                                        "--set", "eval_every=0"),), markers, markers))
+            else:
+                # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compiled
+                # iteration vmapped over them (train_rl.py --seed-batch, default all).
+                jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}",
+                                "rlpd" if method == "rlpd" else "rl",
+                                (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
+                                        "--preset", preset, "--bc", root / RL_BASE[method], "--out", root / method,
+                                        "--seeds", *(todo or seeds)),), markers, markers))
+            for (_, reach), settings in sorted(((k, v) for k, v in groups.items() if k[0] == method), key=str):
+                jobs.append(eval_job(out, task, method, reach, settings, seeds, episodes))
+        assert {m for m, _ in groups} <= set(bc_methods + rl_methods), f"{task}: cells of a method no job trains"
     return jobs
+
+
+def eval_job(out: Path, task: str, method: str, reach: str | None, settings: list[str], seeds, episodes: int) -> Job:
+    """One eval.py process for a method's seeds in `settings` (with a localiser: `reach`), of the seeds and
+    settings whose results are missing (all of them when none is)."""
+    root = out / task
+    paths = {(seed, s): eval_path(out, task, method, seed, s, reach) for seed in seeds for s in settings}
+    missing = [key for key, path in paths.items() if not path.exists()] or list(paths)
+    todo_seeds = sorted({seed for seed, _ in missing})
+    todo = [s for s in settings if any(setting == s for _, setting in missing)]
+    extra = (("--reach", reach) + (("--localiser", root / "localiser") if reach == "learned" else ())) if reach else ()
+    return Job(f"{task}: eval {method} seeds {' '.join(map(str, todo_seeds))} {' '.join(todo)}"
+               f"{' ' + reach if reach else ''}", "eval_far" if reach else "eval",
+               (script("eval", "--run", *(root / method / f"seed{seed}" for seed in todo_seeds), "--setting", *todo,
+                       "--episodes", episodes, "--json",
+                       *(eval_path(out, task, method, seed, "{setting}", reach) for seed in todo_seeds), *extra),),
+               tuple(paths.values()))
 
 
 def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambda job: None) -> None:

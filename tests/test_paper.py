@@ -19,8 +19,12 @@ from common import setup_logging  # noqa: E402
 def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     jobs = paper_tables.plan(tmp_path, ["usb"], [0, 1], [4], "cpu", 50)
     names = [j.name for j in jobs]
-    assert names[:5] == ["usb: demonstrations", "usb: baku seeds 0 1", "usb: visk seeds 0 1",
-                         "usb: vital_bc seeds 0 1", "usb: baku_semantic seeds 0 1"]
+    # each method's evaluations right after its training, the BC runs before the residuals that start from them
+    assert names[:4] == ["usb: demonstrations", "usb: baku seeds 0 1",
+                         "usb: eval baku seeds 0 1 in_domain spatial_scene", "usb: visk seeds 0 1"]
+    assert [n for n in names if "eval" not in n] == [
+        "usb: demonstrations", "usb: baku seeds 0 1", "usb: visk seeds 0 1", "usb: vital_bc seeds 0 1",
+        "usb: baku_semantic seeds 0 1", "usb: vital seeds 0 1", "usb: visual_residual seeds 0 1"]
     assert "usb: rlpd seed 0" not in names and "usb: localiser" not in names  # Table 4 needs neither
     visual = next(j for j in jobs if j.name == "usb: visual_residual seeds 0 1")  # both in one process
     command = visual.commands[0]
@@ -31,7 +35,9 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     # 4 in-domain methods + 4 spatial_scene methods, 2 seeds each: one process per method (6 of them) for its
     # seeds and settings, every one after the runs it reads.
     assert len(evals) == 6 and sum(len(j.outputs) for j in evals) == 16
-    assert all(names.index(j.name) > names.index("usb: visual_residual seeds 0 1") for j in evals)
+    for job in evals:
+        method = job.name.split()[2]
+        assert names.index(job.name) > names.index(f"usb: {method} seeds 0 1")
     assert all(o.parent == tmp_path / "usb" / "eval" for j in evals for o in j.outputs)
 
     def baku_eval():
@@ -52,7 +58,9 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
     (tmp_path / "usb" / "eval" / "baku_seed1_in_domain.json").write_text("{}")  # then spatial_scene alone
     again, args = baku_eval()
     assert args["--setting"] == ["spatial_scene"] and not again.done()
-    assert {j.kind for j in paper_tables.plan(tmp_path, ["card"], [0], [5], "cpu", 10)} >= {"localiser", "eval_far"}
+    far = [j.name for j in paper_tables.plan(tmp_path, ["card"], [0], [5], "cpu", 10)]
+    learned = [n for n in far if n.endswith("far learned")]
+    assert len(learned) == 3 and all(far.index(n) > far.index("card: localiser") for n in learned)
     # --rows: only those cells, with the BC run a residual starts from
     only = [j.name for j in paper_tables.plan(tmp_path / "m", ["usb"], [1, 2], [1, 2], "cpu", 50, ["vital"])]
     assert only == ["usb: demonstrations", "usb: vital_bc seeds 1 2", "usb: vital seeds 1 2",
