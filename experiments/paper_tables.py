@@ -10,8 +10,9 @@ method's seeds in one train_bc.py process; RL: vital and rlpd on vital_bc's seed
 baku's), `localiser/`, and `eval/METHOD_seedS_SETTING[_REACH].json` (eval.py, 50 episodes from its own
 seed: starts no demonstration saw). Only the jobs the chosen tables need are planned. A job is done when
 its outputs exist (a trainer's `done` marker is written after it exits cleanly; a killed trainer resumes
-from its checkpoint when the command runs again); the plan runs in order, printing each job with the time
-left estimated from the jobs finished so far. Then OUT/tables.json (one record per table, task, method,
+from its checkpoint when the command runs again); the plan runs in order (per task: the demonstrations, the
+localiser, then each method's training followed by its evaluations), printing each job with the time left
+estimated from the jobs finished so far. Then OUT/tables.json (one record per table, task, method,
 setting and seed: `episodes`, `successes`, `outcomes` — each episode's success in the order of the starts
 every method shares, or null), OUT/tables.md (the paper's numbers beside ours: the mean over seeds, the
 min-max and a 95 % Wilson interval over the pooled episodes) with the paper's four claims tested and each
