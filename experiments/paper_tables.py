@@ -209,16 +209,22 @@ def eval_job(out: Path, task: str, method: str, reach: str | None, settings: lis
 
 def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambda job: None) -> None:
     """Runs the jobs not done, in order, each with its output in log_dir; stops at the first failure, naming
-    the job and its log. Prints progress and the estimated time left: the first estimate scaled by how long the
-    jobs run from their start took against theirs (a resumed job's time is left out of that ratio: it finishes
-    early); calls `after(job)` when a job is done."""
+    the job and its log. Prints progress and the estimated time left: the first estimate of each job scaled by
+    how long the jobs of its kind run from their start took against theirs (before one has run, all kinds
+    pooled; a resumed job's time is left out: it finishes early); calls `after(job)` when a job is done."""
     log_dir.mkdir(parents=True, exist_ok=True)
     todo = [j for j in jobs if not j.done()]
     log.info("%d of %d jobs done; %d to run, about %.0f min by the first estimate", len(jobs) - len(todo),
              len(jobs), len(todo), sum(j.estimate_s for j in todo) / 60)
-    spent, estimated = 0.0, 0.0
+    spent, estimated = {}, {}  # per kind of job: seconds taken, and the first estimate of them
+
+    def ratio(kind):  # this kind's own, or all kinds' pooled before one of it has run
+        if kind in spent:
+            return spent[kind] / estimated[kind]
+        return sum(spent.values()) / sum(estimated.values()) if spent else 1.0
+
     for index, job in enumerate(todo):
-        left = sum(j.estimate_s for j in todo[index:]) * (spent / estimated if estimated else 1.0)
+        left = sum(j.estimate_s * ratio(j.kind) for j in todo[index:])
         log.info("[%d/%d] %s (about %.0f min left)", index + 1, len(todo), job.name, left / 60)
         path = log_dir / (job.name.replace(": ", "_").replace(" ", "_") + ".log")
         resumed = path.exists()  # an earlier attempt ran part of it: its time says nothing of the estimate
@@ -236,8 +242,8 @@ def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambd
             missing = [str(p) for p in job.outputs if not p.exists()]
             raise SystemExit(f"{job.name}: finished but did not write {missing}; its output: {path}")
         if not resumed:
-            spent += time.time() - started
-            estimated += expected
+            spent[job.kind] = spent.get(job.kind, 0.0) + time.time() - started
+            estimated[job.kind] = estimated.get(job.kind, 0.0) + expected
         log.info("%s: done in %.1f min", job.name, (time.time() - started) / 60)
         after(job)
 

@@ -265,15 +265,16 @@ def test_rl_seeds_in_one_process_are_checked_before_any_work(tmp_path):
 
 def test_time_left_scales_the_first_estimate_by_fresh_jobs_only(tmp_path, monkeypatch):
     """A resumed job finishes early, so its time must not shrink the estimate; a fresh job's does scale it,
-    by its estimate taken before it ran (counting the seeds it was to train)."""
+    by its estimate taken before it ran (counting the seeds it was to train), for the jobs of its kind."""
     clock = [0.0]
     monkeypatch.setattr(paper_tables.time, "time", lambda: clock[0])
-    jobs = [paper_tables.Job(name, "bc", (("train", name),), tuple(tmp_path / name / f"seed{s}" for s in (0, 1)))
-            for name in ("a", "b", "c")]
+    jobs = [paper_tables.Job(name, kind, (("train", name),), tuple(tmp_path / name / f"seed{s}" for s in (0, 1)))
+            for name, kind in (("a", "bc"), ("b", "bc"), ("c", "bc"), ("d", "eval"), ("e", "eval"))]
 
     def run(command, stdout, stderr):
-        clock[0] += {"a": 6.0, "b": 300.0, "c": 0.0}[command[1]]  # b: half its estimate of 2 x 300 s
-        for p in jobs[" abc".index(command[1]) - 1].outputs:
+        # b: half its estimate of 2 x 300 s; d: 3 times its 2 x 30 s
+        clock[0] += {"a": 6.0, "b": 300.0, "c": 0.0, "d": 180.0, "e": 0.0}[command[1]]
+        for p in next(j for j in jobs if j.name == command[1]).outputs:
             p.mkdir(parents=True)
         return subprocess.CompletedProcess(command, 0)
 
@@ -287,7 +288,10 @@ def test_time_left_scales_the_first_estimate_by_fresh_jobs_only(tmp_path, monkey
 
     paper_tables.execute(jobs, tmp_path / "logs", Log(), run)
     lefts = [m for m in messages if m.startswith("[")]
-    assert lefts == ["[1/3] a (about 30 min left)", "[2/3] b (about 20 min left)", "[3/3] c (about 5 min left)"]
+    # a: 3 x 10 + 2 x 1 min; b: the same less a's 10, nothing measured yet; c: the bc jobs at half, the
+    # evaluations at the pooled half too (5 + 1); d: c (0 s) brought bc to 300 of 1200 s; e: its kind's 3 x 1
+    assert lefts == ["[1/5] a (about 32 min left)", "[2/5] b (about 22 min left)", "[3/5] c (about 6 min left)",
+                     "[4/5] d (about 0 min left)", "[5/5] e (about 3 min left)"]
 
 
 def test_landing_record_reads_heights_lateral_and_touch_from_a_hand_made_episode():
