@@ -31,13 +31,13 @@ from vital_jax import spaces
 
 def episode_record(tactile, touch, tool_pos, goal_pos, success) -> dict:
     lateral = np.linalg.norm(tool_pos[:, :2] - goal_pos[:, :2], axis=1)
+    height = 1e3 * (tool_pos[:, 2] - goal_pos[:, 2])  # mm over the goal, per observation
     touched = np.flatnonzero(touch[:, 0] > 0)
     first = int(touched[0]) if len(touched) else None
     return {"touched_at": first, "lateral_at_touch_mm": None if first is None else 1e3 * float(lateral[first]),
             "search_mm": 1e3 * float(np.abs(touch[:, 1:3]).max()), "peak_uT": float(np.abs(tactile).max()),
-            "min_height_mm": 1e3 * float((tool_pos[:, 2] - goal_pos[:, 2]).min()),
-            "max_height_mm": 1e3 * float((tool_pos[:, 2] - goal_pos[:, 2]).max()),
-            "final_height_mm": 1e3 * float(tool_pos[-1, 2] - goal_pos[-1, 2]), "success": bool(success)}
+            "min_height_mm": float(height.min()), "max_height_mm": float(height.max()),
+            "final_height_mm": float(height[-1]), "success": bool(success)}
 
 
 def summary(records: list[dict]) -> dict:

@@ -170,17 +170,17 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
         rl_methods = [m for m in ("vital", "visual_residual", "rlpd") if m in methods]
         for method in bc_methods + rl_methods:
             todo, markers = seeds_to_train(root / method, seeds)
+            name = f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}"
             if method in BC_METHODS:
                 # No evaluations during training: the tables' own (after it) are what the runs are judged by.
-                jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}", "bc",
+                jobs.append(Job(name, "bc",
                                 (script("train_bc", "--task", task, "--method", method, "--preset", preset, "--data",
                                         demos, "--out", root / method, "--seeds", *(todo or seeds),
                                         "--set", "eval_every=0"),), markers, markers))
             else:
                 # All seeds of a method in one train_rl.py --seeds process, each on its base's seed: one compiled
                 # iteration vmapped over them (train_rl.py --seed-batch, default all).
-                jobs.append(Job(f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}",
-                                "rlpd" if method == "rlpd" else "rl",
+                jobs.append(Job(name, "rlpd" if method == "rlpd" else "rl",
                                 (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
                                         "--preset", preset, "--bc", root / RL_BASE[method], "--out", root / method,
                                         "--seeds", *(todo or seeds)),), markers, markers))
