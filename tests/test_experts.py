@@ -147,3 +147,50 @@ def test_the_search_spiral_matches_the_archimedean_closed_form():
         np.testing.assert_allclose(at, pitch * theta_at / (2 * np.pi) * np.array([np.cos(theta_at), np.sin(theta_at)]),
                                    atol=1e-6)
         np.testing.assert_allclose(arc(theta_at), s, rtol=0.02)
+
+
+def test_expert_deciding_at_6_hz_executes_each_decision_in_parts(expert_runs):
+    """With decision_hz 6 in a 30 Hz env the expert decides on steps 0, 5, 10, ... (the frames a 6 Hz
+    subsampling keeps) and executes each decision in five equal parts, whatever it senses in between: five
+    parts are the decision the 6 Hz rules take from that frame. At the default 30 Hz each step is a decision."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    from vital_jax.envs import experts
+
+    env = expert_runs("usb").env
+    config = dataclasses.replace(experts.ExpertConfig(), decision_hz=6.0)
+    act = jax.jit(experts.make_expert(env, config))
+    decide = jax.jit(experts.insertion_expert(env, config, 6.0))
+    rng = np.random.default_rng(1)
+
+    def obs(height):
+        return {"tactile": jnp.asarray(rng.normal(0, 30, 15), jnp.float32),
+                "touch": jnp.asarray([1.0, 0.0004, -0.0002, -0.0005], jnp.float32),
+                "privileged": {"tool_pos": jnp.asarray([0.001, -0.002, height], jnp.float32),
+                               "goal_pos": jnp.asarray([0.0005, 0.0003, 0.013], jnp.float32),
+                               "goal_yaw": jnp.float32(0.01), "ee_pose": jnp.asarray([0.0, 0.0, 0.14, 0.02])}}
+
+    state = experts.init(jax.random.PRNGKey(3)).replace(phase=jnp.int32(2), anchor=jnp.asarray([0.001, 0.0, 0.03]))
+    first = obs(0.03)
+    piece, after = act(first, state)
+    decision, decided = decide(first, state)
+    np.testing.assert_allclose(5 * np.asarray(piece), np.asarray(decision), atol=1e-9)
+    assert np.abs(np.asarray(decision[:3])).max() > 1e-4  # a decision that moves
+    for _ in range(4):  # the next four steps execute the same part, and the expert's state stands still
+        again, after = act(obs(0.02), after)
+        np.testing.assert_array_equal(np.asarray(again), np.asarray(piece))
+        assert int(after.phase) == int(decided.phase) and int(after.timer) == int(decided.timer)
+    later = {**obs(0.045), "touch": jnp.asarray([1.0, 0.002, 0.001, -0.001], jnp.float32)}  # further along the spiral
+    fresh, _ = act(later, after)  # step 5: a new decision, from this frame
+    np.testing.assert_allclose(5 * np.asarray(fresh), np.asarray(decide(later, after)[0]), atol=1e-9)
+    assert not np.allclose(np.asarray(fresh), np.asarray(piece))
+
+    every_step = jax.jit(experts.make_expert(env))  # the default: a decision a step, executed whole
+    np.testing.assert_allclose(np.asarray(every_step(first, state)[0]),
+                               np.asarray(jax.jit(experts.insertion_expert(env, experts.ExpertConfig(), 30.0))(first, state)[0]),
+                               atol=1e-9)
+    with pytest.raises(ValueError, match="decision_hz"):
+        experts.make_expert(env, dataclasses.replace(config, decision_hz=7.0))

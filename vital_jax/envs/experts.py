@@ -3,7 +3,9 @@
 Each expert is a pure function `act(obs, expert_state) -> (action, expert_state)` on one world (vmap it),
 producing the same relative EE actions a policy produces. Teleoperation is imitated with three habits:
 per-step Gaussian jitter, an episode-wide gain above or below 1 (small overshoots and undershoots), and
-brief hesitations (a few steps of no motion, started at random). Experts are meant to run at 30 Hz.
+brief hesitations (a few decisions of no motion, started at random). Experts record at 30 Hz and decide at
+`ExpertConfig.decision_hz` (30 Hz by default; each decision is executed in equal parts over the control
+steps until the next, `make_expert`).
 
 What an expert knows. Its own tool and hand (the tool point and the hand's pose, as an operator sees and
 feels them) and the skin's readings. Of the target, only a visual estimate: the true hole (or slot) plus an
@@ -36,7 +38,8 @@ class ExpertConfig:
     align_range: the lateral error (m) at which the operator judges the tool aligned and starts to descend,
       uniform per episode; above the task's clearance the tool lands on the rim first and is slid in by
       feel (this is where the tactile signal comes from).
-    hesitation_prob: probability per step of starting a hesitation of 3 to `hesitation_steps` steps.
+    hesitation_prob: probability per decision of starting a hesitation; hesitation_range: its length, the
+      first to the last number of decisions (3-8 at 30 Hz: 0.1-0.27 s).
     estimate_std: per-axis std (m) of the visual estimate of the hole's position, one draw an episode;
       estimate_yaw_std: the same for its yaw (rad). The card expert uses estimate_std across the reader's
       slot, whose module sits anywhere within +-3 mm across its case (card_reader.xml), and no error in the
@@ -53,6 +56,18 @@ class ExpertConfig:
     spiral_pitch: distance between the turns of the search spiral, in units of the task's clearance: 2, so
       that the spiral passes within the clearance of every point it covers; spiral_speed: the hand's speed on
       it, m/s (15 mm/s: 2.5 mm a 6 Hz policy step; a 3.5 mm landing error is covered in about 3 s on usb).
+    decision_hz: how often the operator decides (Hz), 30 (every control step of the recording). At 6 Hz, the
+      policies' rate, a 30 Hz recording subsampled to 6 Hz holds at each kept frame exactly the decision
+      taken from it, so every correction it shows is one a 6 Hz policy can make. Measured
+      (docs/results/expert_decision_rate.json, README "Demonstrations"): the 30 Hz rules executed at 6 Hz
+      succeed in 13-16 of 50 on the insertions, against 44-49 at 30 Hz; deciding at 6 Hz (with spiral_speed
+      0.008, hesitation_prob 0.07, hesitation_range (1, 2)) the experts succeed in 27-42 of 50, but a
+      ViTaL-BC cloned from such usb demonstrations succeeded in 2 of 50 (first touch 10 mm off, median)
+      where the 30 Hz demonstrations' gave 10. So the default stays 30 Hz.
+    press_step: the largest move of the press by touch in one decision (m): down at half of it while the skin
+      feels nothing, up at a quarter. 2 mm, the 30 Hz step; kept at 2 mm when deciding at 6 Hz: on a stiff
+      contact, where 1 N is a few hundredths of a millimetre of the controller's lead, a step that grew
+      with the decision's length would overshoot from lifting off to the controller's force cap.
 
     Why the estimate is 1.75 mm: it is what the policy's eye can know. At 64 px the USB hole covers 2-6
     pixels at 15-30 mm and the plug's and key's 0-2 (docs/results/occlusion.json); what the camera does see
@@ -65,7 +80,7 @@ class ExpertConfig:
     jitter_std: float = 0.0002
     gain_range: tuple[float, float] = (0.8, 1.3)
     hesitation_prob: float = 0.015
-    hesitation_steps: int = 8
+    hesitation_range: tuple[int, int] = (3, 8)
     align_range: tuple[float, float] = (0.0003, 0.0015)
     estimate_std: float = 0.00175
     estimate_yaw_std: float = 0.01
@@ -74,6 +89,8 @@ class ExpertConfig:
     seat_uT: float = 150.0
     spiral_pitch: float = 2.0
     spiral_speed: float = 0.015
+    decision_hz: float = 30.0
+    press_step: float = 0.002
 
 
 @struct.dataclass
@@ -81,11 +98,13 @@ class ExpertState:
     rng: jax.Array
     gain: jax.Array
     align: jax.Array  # lateral error judged as aligned, m
-    pause: jax.Array  # steps of hesitation left
+    pause: jax.Array  # decisions of hesitation left
     phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
     timer: jax.Array  # steps spent in the phase
     estimate_error: jax.Array  # (4,): the visual estimate's error this episode (x, y, z, yaw) in units of its std
     anchor: jax.Array  # (3,): where the search started (m, world frame): the tool point (insertion), the hand (card)
+    tick: jax.Array  # control steps since the episode began (a decision at every decision_hz period)
+    held: jax.Array  # (5,): the part of the last decision each control step executes (the first A values)
 
 
 def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
@@ -94,24 +113,25 @@ def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
     align = jax.random.uniform(k_align, (), minval=config.align_range[0], maxval=config.align_range[1])
     zero = jnp.array(0, jnp.int32)
     return ExpertState(rng=rng, gain=gain, align=align, pause=zero, phase=zero, timer=zero,
-                       estimate_error=jax.random.normal(k_estimate, (4,)), anchor=jnp.zeros(3))
+                       estimate_error=jax.random.normal(k_estimate, (4,)), anchor=jnp.zeros(3), tick=zero,
+                       held=jnp.zeros(5))
 
 
-def _step_limits(env: VisuotactileEnv):
-    """The largest |dx|, |dy|, |dz| (m) and |dyaw| (rad) one action of env executes."""
+def _step_limits(env: VisuotactileEnv, hz: float):
+    """The largest |dx|, |dy|, |dz| (m) and |dyaw| (rad) env executes in one decision at `hz`."""
     c = env.config
-    return spaces.step_limits(c.max_speed, c.max_yaw_speed, c.control_hz)
+    return spaces.step_limits(c.max_speed, c.max_yaw_speed, hz)
 
 
-def _max_step(env: VisuotactileEnv) -> float:
-    """The largest translation (m) one action of env may ask for, per axis."""
-    return float(_step_limits(env)[0])
+def _max_step(env: VisuotactileEnv, hz: float) -> float:
+    """The largest translation (m) one decision at `hz` may ask for, per axis."""
+    return float(_step_limits(env, hz)[0])
 
 
-def _turn(env: VisuotactileEnv, yaw_error: jax.Array) -> jax.Array:
-    """dyaw (rad) that turns the hand half of `yaw_error` a step, within the yaw step env executes (so that
-    the recorded action is the executed one)."""
-    limit = float(_step_limits(env)[3])
+def _turn(env: VisuotactileEnv, hz: float, yaw_error: jax.Array) -> jax.Array:
+    """dyaw (rad) that turns the hand half of `yaw_error` a decision, within what env executes in one (so
+    that the recorded action is the executed one)."""
+    limit = float(_step_limits(env, hz)[3])
     return jnp.clip(0.5 * yaw_error, -limit, limit)
 
 
@@ -126,7 +146,7 @@ def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: Exper
     each translation clipped to `limit` (m) so that the recorded action is the executed one."""
     rng, k_noise, k_start, k_len = jax.random.split(state.rng, 4)
     start = (state.pause == 0) & (jax.random.uniform(k_start) < config.hesitation_prob)
-    pause = jnp.where(start, jax.random.randint(k_len, (), 3, config.hesitation_steps + 1), state.pause)
+    pause = jnp.where(start, jax.random.randint(k_len, (), config.hesitation_range[0], config.hesitation_range[1] + 1), state.pause)
     moving = pause == 0
     xyz = state.gain * action_xyz + config.jitter_std * jax.random.normal(k_noise, (3,))
     action = jnp.concatenate([jnp.clip(_to_heading(xyz, yaw), -limit, limit), dyaw[None]]) * moving
@@ -171,7 +191,7 @@ def _steady(xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, limit: float) -> ja
     return jnp.concatenate([jnp.clip(_to_heading(xyz, yaw), -limit, limit), dyaw[None]])
 
 
-def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+def insertion_expert(env: VisuotactileEnv, config: ExpertConfig, hz: float):
     """Finds the hole by eye to a millimetre or two, and the rest of the way by feel (USB, plug, key).
 
     Phases: 0, above the estimated hole, 6 mm over its entrance, turning the hand to its estimated yaw; once
@@ -184,9 +204,9 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
     the touch memory, the hand's commanded moves since the first touch; past 3 stds of the estimate's
     radial error it heads back to where it landed and starts again.
     """
-    step = _max_step(env)
+    step = _max_step(env, hz)
     feel = _feel(env)
-    depth, dt = env.task.depth, 1.0 / env.config.control_hz
+    depth, dt = env.task.depth, 1.0 / hz
     pitch = config.spiral_pitch * env.task.clearance
     # The spiral starts again from the landing once it has covered 3 stds of the estimate's radial error.
     radius = 3.0 * config.estimate_std * 2**0.5
@@ -220,10 +240,10 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
         # Slide only while the skin feels the rim: when it unloads the tool is dropping in (or lifted off), and
         # dragging it sideways then would wedge it against the hole's wall.
         search = jnp.concatenate([jnp.clip(lateral, -step, step) * touching,
-                                  _press(step, reading, config.press_uT)[None]])
-        seat_xyz = jnp.zeros(3).at[2].set(_press(step, reading, config.seat_uT))
+                                  _press(config.press_step, reading, config.press_uT)[None]])
+        seat_xyz = jnp.zeros(3).at[2].set(_press(config.press_step, reading, config.seat_uT))
         xyz = jnp.where(phase <= 1, approach_xyz, seat_xyz)
-        dyaw = _turn(env, seen_yaw - ee[3])
+        dyaw = _turn(env, hz, seen_yaw - ee[3])
         action, new = _teleop(xyz, dyaw, ee[3], state, config, step)
         # The search and the push are steady: no gain or hesitation (a person pressing holds still).
         action = jnp.select([phase == 2, phase == 3], [jnp.concatenate([search, dyaw[None]]),
@@ -245,7 +265,7 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()
 CARD_SEARCH_SPEED = 0.02  # m/s: the card's search across its slot
 
 
-def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+def card_expert(env: VisuotactileEnv, config: ExpertConfig, hz: float):
     """Lines the card up by eye over the slot's start, lowers it into the slot and swipes it along at a steady
     pace inside the reader's window, pressed by feel against the head's wall (the guiding wall).
 
@@ -256,13 +276,13 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     wall until the skin reads `wall_uT`, which it also presses a wall top with while searching (a card
     slides freely on its edge: no twist to fear, unlike a tool dragged on a rim).
     """
-    step = _max_step(env)
+    step = _max_step(env, hz)
     task = env.task
     feel = _feel(env)
-    dt = 1.0 / env.config.control_hz
+    dt = 1.0 / hz
     pitch = config.spiral_pitch * 0.00037  # the card's clearance per side in the slot
     sunk, unloaded = 0.002, 0.5 * config.wall_uT  # dropped in: the hand 2 mm lower, the skin unloaded
-    swipe_step = 0.6 * task.speed_window[0] / env.config.control_hz + 0.4 * task.speed_window[1] / env.config.control_hz
+    swipe_step = (0.6 * task.speed_window[0] + 0.4 * task.speed_window[1]) / hz
 
     def act(obs, state: ExpertState):
         p = obs["privileged"]
@@ -287,9 +307,9 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
         y_cmd = jnp.select([phase <= 1, phase == 3, phase == 4],
                            [jnp.clip(0.7 * y_err, -step, step), jnp.clip(search_y - ee[1], -step, step), 0.0],
                            jnp.clip(0.05 * step * (config.wall_uT - reading) / config.wall_uT, 0.0, 0.05 * step))
-        z_cmd = jnp.where(phase == 3, _press(step, reading, config.wall_uT), z_cmd)
+        z_cmd = jnp.where(phase == 3, _press(config.press_step, reading, config.wall_uT), z_cmd)
         xyz = jnp.stack([x_cmd, y_cmd, z_cmd])
-        dyaw = _turn(env, -ee[3])
+        dyaw = _turn(env, hz, -ee[3])
         action, new = _teleop(xyz, dyaw, ee[3], state, config, step)
         # The swipe and the search are steady: no hesitation or gain.
         action = jnp.where(phase >= 2, _steady(xyz, dyaw, ee[3], step), action)
@@ -306,11 +326,11 @@ def card_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     return act
 
 
-def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
+def pick_expert(env: VisuotactileEnv, config: ExpertConfig, hz: float):
     """Opens, aligns over the block, descends to grasp height, closes, waits, lifts."""
-    step = _max_step(env)
+    step = _max_step(env, hz)
     pad_below_ee = env.offset_below_ee("hand/skin_pad")  # the pads' centres, 6.9 cm below the ee site
-    close_steps = int(0.5 * env.config.control_hz)
+    close_steps = int(0.5 * hz)
 
     def act(obs, state: ExpertState):
         p = obs["privileged"]
@@ -327,7 +347,7 @@ def pick_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
             [state.phase == 0, state.phase == 1, state.phase == 2],
             [(jnp.linalg.norm(xy_err) < 0.002) & (jnp.abs(hover_z - pads[2]) < 0.01),
              jnp.abs(block[2] - pads[2]) < 0.002, state.timer >= close_steps], False)
-        dyaw = _turn(env, -ee[3])
+        dyaw = _turn(env, hz, -ee[3])
         action, state = _teleop(xyz, dyaw, ee[3], state, config, step)
         gripper = (state.phase >= 2).astype(jnp.float32)
         state = state.replace(phase=state.phase + advance, timer=jnp.where(advance, 0, state.timer + 1))
@@ -341,5 +361,26 @@ EXPERTS = {"usb": insertion_expert, "plug": insertion_expert, "key": insertion_e
 
 
 def make_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
-    """Returns the one-world expert policy of env's task."""
-    return EXPERTS[env.task.name](env, config)
+    """Returns the one-world expert policy of env's task, `(obs, ExpertState) -> (action, ExpertState)` at
+    env's control rate. It decides at `config.decision_hz` (on the episode's first step and every
+    control_hz / decision_hz steps after) and executes each decision in equal parts, the gripper's command
+    held, over the steps until the next: the parts compose back into the decision (`data.rate`), and an
+    env at the decision rate executes each decision as it is."""
+    ratio = env.config.control_hz / config.decision_hz
+    if ratio < 1 or abs(ratio - round(ratio)) > 1e-6:
+        raise ValueError(f"the expert decides at decision_hz={config.decision_hz}, which must divide env's "
+                         f"control_hz={env.config.control_hz}")
+    ratio = int(round(ratio))
+    decide = EXPERTS[env.task.name](env, config, config.decision_hz)
+    size = env.action_size
+    # The translations and the yaw are relative and split into equal parts; the gripper is a command, held.
+    scale = jnp.array([1.0 / ratio] * 4 + [1.0] * (size - 4))
+
+    def act(obs, state: ExpertState):
+        now = state.tick % ratio == 0
+        action, decided = decide(obs, state)
+        state = jax.tree.map(lambda new, old: jnp.where(now, new, old), decided, state)
+        held = jnp.where(now, state.held.at[:size].set(action * scale), state.held)
+        return held[:size], state.replace(tick=state.tick + 1, held=held)
+
+    return act
