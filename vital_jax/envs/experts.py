@@ -61,9 +61,9 @@ class ExpertConfig:
       taken from it, so every correction it shows is one a 6 Hz policy can make. Measured
       (docs/results/expert_decision_rate.json, README "Demonstrations"): the 30 Hz rules executed at 6 Hz
       succeed in 13-16 of 50 on the insertions, against 44-49 at 30 Hz; deciding at 6 Hz (with spiral_speed
-      0.008, hesitation_prob 0.07, hesitation_range (1, 2)) the experts succeed in 27-42 of 50, but a
-      ViTaL-BC cloned from such usb demonstrations succeeded in 2 of 50 (first touch 10 mm off, median)
-      where the 30 Hz demonstrations' gave 10. So the default stays 30 Hz.
+      0.008, hesitation_prob 0.07, hesitation_range (1, 2)) the experts succeed in 27-42 of 50, but
+      ViTaL-BC cloned from such usb demonstrations succeeded in 2, 3 and 5 of 50 (seeds 0-2; seed 0's first
+      touch 10 mm off, median) where the 30 Hz demonstrations' gave 10, 5 and 4. So the default stays 30 Hz.
     press_step: the largest move of the press by touch in one decision (m): down at half of it while the skin
       feels nothing, up at a quarter. 2 mm, the 30 Hz step; kept at 2 mm when deciding at 6 Hz: on a stiff
       contact, where 1 N is a few hundredths of a millimetre of the controller's lead, a step that grew
