@@ -189,8 +189,8 @@ def test_expert_deciding_at_6_hz_executes_each_decision_in_parts(expert_runs):
     assert not np.allclose(np.asarray(fresh), np.asarray(piece))
 
     every_step = jax.jit(experts.make_expert(env))  # the default: a decision a step, executed whole
-    np.testing.assert_allclose(np.asarray(every_step(first, state)[0]),
-                               np.asarray(jax.jit(experts.insertion_expert(env, experts.ExpertConfig(), 30.0))(first, state)[0]),
+    rules_30_hz = jax.jit(experts.insertion_expert(env, experts.ExpertConfig(), 30.0))
+    np.testing.assert_allclose(np.asarray(every_step(first, state)[0]), np.asarray(rules_30_hz(first, state)[0]),
                                atol=1e-9)
     with pytest.raises(ValueError, match="decision_hz"):
         experts.make_expert(env, dataclasses.replace(config, decision_hz=7.0))

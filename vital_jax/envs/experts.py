@@ -100,7 +100,7 @@ class ExpertState:
     align: jax.Array  # lateral error judged as aligned, m
     pause: jax.Array  # decisions of hesitation left
     phase: jax.Array  # task-specific progress (pick: approach, descend, close, lift)
-    timer: jax.Array  # steps spent in the phase
+    timer: jax.Array  # decisions spent in the phase
     estimate_error: jax.Array  # (4,): the visual estimate's error this episode (x, y, z, yaw) in units of its std
     anchor: jax.Array  # (3,): where the search started (m, world frame): the tool point (insertion), the hand (card)
     tick: jax.Array  # control steps since the episode began (a decision at every decision_hz period)
@@ -146,7 +146,8 @@ def _teleop(action_xyz: jax.Array, dyaw: jax.Array, yaw: jax.Array, state: Exper
     each translation clipped to `limit` (m) so that the recorded action is the executed one."""
     rng, k_noise, k_start, k_len = jax.random.split(state.rng, 4)
     start = (state.pause == 0) & (jax.random.uniform(k_start) < config.hesitation_prob)
-    pause = jnp.where(start, jax.random.randint(k_len, (), config.hesitation_range[0], config.hesitation_range[1] + 1), state.pause)
+    first, last = config.hesitation_range
+    pause = jnp.where(start, jax.random.randint(k_len, (), first, last + 1), state.pause)
     moving = pause == 0
     xyz = state.gain * action_xyz + config.jitter_std * jax.random.normal(k_noise, (3,))
     action = jnp.concatenate([jnp.clip(_to_heading(xyz, yaw), -limit, limit), dyaw[None]]) * moving
@@ -364,8 +365,8 @@ def make_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
     """Returns the one-world expert policy of env's task, `(obs, ExpertState) -> (action, ExpertState)` at
     env's control rate. It decides at `config.decision_hz` (on the episode's first step and every
     control_hz / decision_hz steps after) and executes each decision in equal parts, the gripper's command
-    held, over the steps until the next: the parts compose back into the decision (`data.rate`), and an
-    env at the decision rate executes each decision as it is."""
+    held, over the steps until the next: the parts compose back into the decision (`data.rate`; exactly,
+    but for the yaw turned within it), and an env at the decision rate executes each decision as it is."""
     ratio = env.config.control_hz / config.decision_hz
     if ratio < 1 or abs(ratio - round(ratio)) > 1e-6:
         raise ValueError(f"the expert decides at decision_hz={config.decision_hz}, which must divide env's "
@@ -378,6 +379,7 @@ def make_expert(env: VisuotactileEnv, config: ExpertConfig = ExpertConfig()):
 
     def act(obs, state: ExpertState):
         now = state.tick % ratio == 0
+        # Decided at every step and kept on decision steps: under vmap a branch would run both sides anyway.
         action, decided = decide(obs, state)
         state = jax.tree.map(lambda new, old: jnp.where(now, new, old), decided, state)
         held = jnp.where(now, state.held.at[:size].set(action * scale), state.held)
