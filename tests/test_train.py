@@ -29,6 +29,7 @@ from vital_jax.envs import env_preset
 from vital_jax.envs.rollout import jit_rollout
 from vital_jax.policy.evaluate import eval_env, evaluate, policy_env_config
 from vital_jax.policy.load import load_policy
+from vital_jax.policy.residual import residual_actor
 from vital_jax.runs import Checkpointer
 from vital_jax.train import online, rl_env, train_bc, train_rl
 
@@ -187,17 +188,25 @@ def test_a_run_that_never_beats_its_base_keeps_the_base_as_its_policy(runs):
     assert float(jnp.abs(kept).max()) == 0 and float(jnp.abs(learned).max()) > 0
 
 
-def test_demo_reward_equals_the_env_reward(expert_runs, runs, tmp_path):
-    """RLPD's demonstration stream recomputes the reward from the recorded poses: it must be the reward the
-    env gave for the same steps (dense term every step, the success bonus on a successful episode's last)."""
-    run = expert_runs("pick")  # the run's frozen policy acts for pick
-    writer = DatasetWriter(tmp_path / "demos", sim_metadata(run.env, "in_domain"))
+@pytest.fixture(scope="module")
+def pick_demos(expert_runs, tmp_path_factory):
+    """Two of the pick experts' episodes (longer than 2 steps) written as a dataset: (episodes, Dataset)."""
+    run = expert_runs("pick")
+    path = tmp_path_factory.mktemp("pick_demos") / "demos"
+    writer = DatasetWriter(path, sim_metadata(run.env, "in_domain"))
     episodes = [e for e in run.episodes if e["length"] > 2][:2]
     for episode in episodes:
         writer.add(episode_from_rollout(episode, EXPERT_HZ))
     writer.close()
+    return run, episodes, path
+
+
+def test_demo_reward_equals_the_env_reward(pick_demos, runs):
+    """The demonstration stream recomputes the reward from the recorded poses: it must be the reward the
+    env gave for the same steps (dense term every step, the success bonus on a successful episode's last)."""
+    run, episodes, path = pick_demos  # the run's frozen policy acts for pick
     frozen, _ = _frozen(runs.root / "rl")  # any frozen encoder will do: the rewards do not depend on it
-    dataset = load_dataset(tmp_path / "demos", chunk=1, image_size=frozen.bc_config.model.image_size)
+    dataset = load_dataset(path, chunk=1, image_size=frozen.bc_config.model.image_size)
     replay = online.demo_replay(dataset, frozen, run.env.config, jax.random.PRNGKey(0))
     env_rewards = np.concatenate([e["reward"][1:] for e in episodes])  # the step into obs t+1
     np.testing.assert_allclose(np.asarray(replay.data["reward"][:, 0]), env_rewards, rtol=1e-5, atol=1e-5)
@@ -205,6 +214,44 @@ def test_demo_reward_equals_the_env_reward(expert_runs, runs, tmp_path):
     assert list(np.flatnonzero(np.asarray(replay.data["done"][:, 0]))) == list(ends)
     assert [bool(replay.data["terminated"][i, 0]) for i in ends] == [e["success"] for e in episodes]
     assert any(e["success"] for e in episodes) and float(np.max(env_rewards)) > 5.0  # the bonus is in there
+
+
+def test_demo_bases_are_the_base_policy_acting_step_by_step(pick_demos, runs):
+    """ViTaL's demonstration stream: the base action of a step is the one the evaluated policy (its residual
+    zeroed) takes there, acting step by step through the episode's ensemble, with and without the temporal
+    ensemble; the offset is the demonstrated action less that base, in units of the bound, clipped to it."""
+    run, episodes, path = pick_demos
+    frozen, _ = _frozen(runs.root / "rl")
+    assert frozen.rl_config.method == "vital"
+    dataset = load_dataset(path, chunk=1, image_size=frozen.bc_config.model.image_size)
+    arrays = dataset.arrays
+    zero_actor = jax.tree.map(jnp.zeros_like, residual.init(jax.random.PRNGKey(0), frozen.rl_config,
+                                                            frozen.bc_config.model.feature_dim,
+                                                            frozen.bc_config.model.action_dim).actor)
+    found = {}
+    for ensemble in (False, True):
+        base = frozen.replace(bc_config=dataclasses.replace(frozen.bc_config, ensemble=ensemble))
+        act, init_policy = residual_actor(base.bc_config)
+        act = jax.jit(act)
+        expected = []
+        for index in range(len(episodes)):
+            state = init_policy(None)
+            for row in np.flatnonzero(np.asarray(arrays.episode) == index):
+                obs = {k: getattr(arrays, k)[row] for k in ("wrist_rgb", "tactile", "touch")}
+                action, state = act((zero_actor, base), obs, state)
+                expected.append(np.asarray(action))
+        found[ensemble] = np.asarray(online.demo_bases(base, dataset))
+        np.testing.assert_allclose(found[ensemble], np.stack(expected), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(found[False], found[True], atol=1e-4)  # the ensemble path is a different one
+    replay = online.demo_replay(dataset, frozen, run.env.config, jax.random.PRNGKey(0))
+    steps = np.concatenate([np.arange(e["length"] - 1) + start
+                            for e, start in zip(episodes, np.cumsum([0] + [e["length"] for e in episodes[:-1]]))])
+    bases = found[frozen.bc_config.ensemble][steps]
+    np.testing.assert_allclose(np.asarray(replay.data["base"][:, 0]), bases / np.asarray(frozen.action_scale),
+                               rtol=1e-5, atol=1e-6)
+    mask = np.asarray(residual.offset_mask(frozen.rl_config, bases.shape[-1]))
+    wanted = np.clip((arrays.action_chunks[steps, 0] - bases) / np.asarray(frozen.offset_scale), -1, 1) * mask
+    np.testing.assert_allclose(np.asarray(replay.data["offset"][:, 0]), wanted, rtol=1e-5, atol=1e-6)
 
 
 def test_a_sigkilled_rl_process_resumes_without_crossing_its_seam(runs):

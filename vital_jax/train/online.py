@@ -16,6 +16,7 @@ A seed's worlds, noise and updates are its own: it is the run that seed would be
 from __future__ import annotations
 
 import functools
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +31,8 @@ from vital_jax.data.sim import RELEVANT_CLASSES
 from vital_jax.envs import EnvConfig, State
 from vital_jax.policy.ensemble import EnsembleState, empty_ensembles
 from vital_jax.policy.residual import Frozen, actor_offset, base_actions, compose, encode
+
+log = logging.getLogger(__name__)
 
 
 class Carry(struct.PyTreeNode):
@@ -245,8 +248,39 @@ def empty_replay(env, frozen: Frozen, carry: Carry, capacity: int) -> Replay:
     return jax.vmap(lambda x: replay_init(x, capacity))(jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), example))
 
 
+@jax.jit
+def _episode_bases(frozen: Frozen, wrist_rgb, tactile, touch) -> jax.Array:
+    """Base actions (T, E, A) of E episodes stepped together, observations step-major (T, E, ...)."""
+    model = frozen.bc_config.model
+
+    def step(ensemble, obs):
+        base, ensemble = base_actions(frozen, encode(frozen, *obs), ensemble)
+        return ensemble, base
+
+    ensemble = empty_ensembles(model.chunk, model.action_dim, wrist_rgb.shape[1])
+    return jax.lax.scan(step, ensemble, (wrist_rgb, tactile, touch))[1]
+
+
+def demo_bases(frozen: Frozen, dataset: Dataset) -> jax.Array:
+    """(N, A) the base action the frozen policy takes at each of the dataset's N steps, data units, as it acts
+    online: on the step's un-augmented features, through the episode's own ensemble (fresh at its first step);
+    zeros for RLPD. The episodes are padded to the longest and stepped together."""
+    episodes = np.asarray(dataset.arrays.episode)
+    starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
+    lengths = np.diff(np.r_[starts, len(episodes)])
+    # (T, E): the row of episode e's step t; past its end its last row again (padding, dropped below)
+    rows = np.minimum(starts[None] + np.arange(lengths.max())[:, None], (starts + lengths - 1)[None])
+    arrays = dataset.arrays
+    bases = np.asarray(_episode_bases(frozen, *(jnp.asarray(x[rows]) for x in (arrays.wrist_rgb, arrays.tactile,
+                                                                               arrays.touch))))
+    return jnp.asarray(np.concatenate([bases[:n, e] for e, n in enumerate(lengths)]))
+
+
 def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) -> Replay:
-    """The demonstrations as one replay stream (RLPD's offline half): action t as the offset (base 0),
+    """The demonstrations as one replay stream (RLPD's offline half, ViTaL's with `demo_fraction` > 0): the
+    base action the frozen policy would take at each step (`demo_bases`; 0 for RLPD) and as the offset the
+    demonstrated action's difference from it, in units of the offset bound and clipped to it (a clipped step
+    records the offset the residual would have had to go beyond its bound for; the log says how many are);
     rewards recomputed as the env computes them (`spaces.reward_terms`, with `env_config`'s scales) from the
     recorded tool and goal positions; the success bonus on an episode's last transition if it succeeded."""
     arrays, metadata = dataset.arrays, dataset.metadata
@@ -272,12 +306,18 @@ def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) ->
     wrist, tactile, touch, relevance = (jnp.asarray(x) for x in (arrays.wrist_rgb, arrays.tactile, arrays.touch,
                                                                   arrays.relevance))
     actions = jnp.asarray(arrays.action_chunks[:, 0])
-    offset = jnp.clip(actions[rows] / frozen.offset_scale, -1.0, 1.0)
-    zeros = jnp.zeros_like(offset)
+    bases = demo_bases(frozen, dataset)
+    mask = residual.offset_mask(frozen.rl_config, actions.shape[-1])
+    wanted = (actions[rows] - bases[rows]) / frozen.offset_scale
+    offset = jnp.clip(wanted, -1.0, 1.0) * mask
+    outside = np.asarray(jnp.any(jnp.abs(wanted * mask) > 1.0, -1)).mean()
+    log.info("demonstrations in the replay: %d transitions, %.0f %% of them beyond the offset bound (clipped)",
+             len(rows), 100 * outside)
     store = jax.jit(stored_obs)  # one compiled encoder pass, not an op-by-op one, over every demonstration step
     data = {"obs": store(frozen, k_obs, wrist[rows], tactile[rows], touch[rows], relevance[rows]),
             "next_obs": store(frozen, k_next, wrist[nxt], tactile[nxt], touch[nxt], relevance[nxt]),
-            "base": zeros, "next_base": zeros, "offset": offset, "reward": jnp.asarray(rewards, jnp.float32),
+            "base": bases[rows] / frozen.action_scale, "next_base": bases[nxt] / frozen.action_scale,
+            "offset": offset, "reward": jnp.asarray(rewards, jnp.float32),
             "terminated": jnp.asarray(terminated), "done": jnp.asarray(done),
             "success": jnp.asarray(terminated, jnp.float32)}
     data = jax.tree.map(lambda x: x[:, None], data)  # one stream: (steps, 1 world, ...)
