@@ -180,7 +180,13 @@ def rl_preset(preset: str, method: str) -> RLConfig:
     ViTaL an offset penalty of 0.4 (TD3+BC's): without it the actor followed the critics' errors and ended
     below its base policy in every seed measured (README, "Why the residual collapsed"). Both offset x, y
     and z only, as the original code: on the `cpu` budget it beat offsetting yaw too in 3 of 3 paired seeds
-    (README, "Seeds on the fresh `make train` BC")."""
+    (README, "Seeds on the fresh `make train` BC"). The cpu ViTaL ends with an acceptance test: it validates
+    the base and the final residual on the same 100 in-domain starts (`eval_every` = the run's 1,000
+    iterations) and keeps the residual only where it succeeds from more of them. On the cpu budget (about
+    10 online successes a run) the residual's end is close to a coin flip around its base on card and key,
+    and neither the offset penalty, a smaller bound, the critics' minimum nor the demonstrations in the replay
+    kept every seed at or above it (README, "Residual RL: an acceptance test at the end"); 100 paired starts
+    tell the residual's large gains and collapses from its base, where 32 at 6 candidates did not."""
     # RLPD's actor is the whole policy: it learns from the first update (a zero actor would stand still).
     rlpd = {"critic_members": 10, "target_members": 2, "demo_fraction": 0.5, "semantic": False,
             "actor_warmup_steps": 0, "actor_q": "mean"}
@@ -194,6 +200,8 @@ def rl_preset(preset: str, method: str) -> RLConfig:
         config = RLConfig(method=method, preset=preset, num_worlds=8, env_steps=8_000, utd=16, batch_size=256,
                           replay="features", noise_steps=4_000, offset_penalty=0.4 if method == "vital" else 0.0,
                           offset_dims=3, log_every=10, checkpoint_every=100)
+        if method == "vital":
+            config = dataclasses.replace(config, eval_every=config.env_steps // config.num_worlds, eval_episodes=100)
         if method == "rlpd":
             config = dataclasses.replace(config, actor_hidden=(256,) * 4, **rlpd)
         return config
