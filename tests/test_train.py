@@ -326,7 +326,8 @@ def test_rl_on_two_processes_of_two_devices_equals_one_device(tmp_path):
     on MJX's default device, the first process's, it stopped the second in its first compile. Only the first
     process wrote the run (its metrics once, one TensorBoard file, the logs) and Orbax each checkpoint once."""
     bc_tree(tmp_path, env=config_io.to_dict(dataclasses.replace(env_preset("cpu"), impl="warp")))
-    overrides = TINY_RL + ["env_steps=12", "checkpoint_every=2"]  # 3 iterations of 4 worlds
+    overrides = TINY_RL + ["env_steps=12", "checkpoint_every=2", "eval_every=0"]  # 3 iterations of 4 worlds; no
+    # validation selection, which runs in one process (train_rl refuses it in more)
     errors = run_processes(train_rl_command(tmp_path / "bc", tmp_path / "two", overrides), tmp_path / "logs",
                            JAX_LOG_COMPILES="1")
     assert "split over 4 devices" in errors[0] and "wrote" in errors[0]

@@ -81,6 +81,11 @@ def _train_seeds(configs: list[residual.RLConfig], task: str, bc_dirs: list[Path
     """Trains the runs `run_dirs` (configs that differ in their seeds alone, on the BC runs `bc_dirs`, of one
     config but their seeds) together: one env of all their worlds, one compiled iteration over them."""
     rl_config = configs[0]
+    if rl_config.eval_every > 0 and jax.process_count() > 1:
+        # Each validation's rollout would span every process's devices and be gathered by all of them; that
+        # path is not built (a two-process test run of the cpu preset's validation failed to fetch it).
+        raise ValueError(f"eval_every={rl_config.eval_every}: validation selection runs in one process, this run "
+                         f"has {jax.process_count()}; pass --set eval_every=0 (the paper preset's)")
     if any(config_io.without_seed(c) != config_io.without_seed(rl_config) for c in configs):
         raise ValueError("seeds trained together must share their RL config but for the seed")
     frozens, env_configs, data_dirs = [], [], []
