@@ -190,7 +190,8 @@ def test_a_run_that_never_beats_its_base_keeps_the_base_as_its_policy(runs):
 
 @pytest.fixture(scope="module")
 def pick_demos(expert_runs, tmp_path_factory):
-    """Two of the pick experts' episodes (longer than 2 steps) written as a dataset: (episodes, Dataset)."""
+    """Two of the pick experts' episodes (longer than 2 steps) written as a dataset: (the expert run, those
+    episodes, the dataset's path)."""
     run = expert_runs("pick")
     path = tmp_path_factory.mktemp("pick_demos") / "demos"
     writer = DatasetWriter(path, sim_metadata(run.env, "in_domain"))

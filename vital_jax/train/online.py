@@ -261,13 +261,18 @@ def _episode_bases(frozen: Frozen, wrist_rgb, tactile, touch) -> jax.Array:
     return jax.lax.scan(step, ensemble, (wrist_rgb, tactile, touch))[1]
 
 
+def _episode_spans(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """(first row, length) of each of the dataset's episodes, whose rows are contiguous and in order."""
+    episodes = np.asarray(dataset.arrays.episode)
+    starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
+    return starts, np.diff(np.r_[starts, len(episodes)])
+
+
 def demo_bases(frozen: Frozen, dataset: Dataset) -> jax.Array:
     """(N, A) the base action the frozen policy takes at each of the dataset's N steps, data units, as it acts
     online: on the step's un-augmented features, through the episode's own ensemble (fresh at its first step);
     zeros for RLPD. The episodes are padded to the longest and stepped together."""
-    episodes = np.asarray(dataset.arrays.episode)
-    starts = np.flatnonzero(np.r_[True, episodes[1:] != episodes[:-1]])
-    lengths = np.diff(np.r_[starts, len(episodes)])
+    starts, lengths = _episode_spans(dataset)
     # (T, E): the row of episode e's step t; past its end its last row again (padding, dropped below)
     rows = np.minimum(starts[None] + np.arange(lengths.max())[:, None], (starts + lengths - 1)[None])
     arrays = dataset.arrays
@@ -284,11 +289,8 @@ def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) ->
     rewards recomputed as the env computes them (`spaces.reward_terms`, with `env_config`'s scales) from the
     recorded tool and goal positions; the success bonus on an episode's last transition if it succeeded."""
     arrays, metadata = dataset.arrays, dataset.metadata
-    episodes = np.asarray(arrays.episode)
     rows, rewards, terminated, done, nxt = [], [], [], [], []
-    start_row = 0
-    for index, episode in enumerate(iter_episodes(dataset.path, metadata)):
-        length = int((episodes == index).sum())
+    for episode, start_row, length in zip(iter_episodes(dataset.path, metadata), *_episode_spans(dataset)):
         steps = np.arange(length - 1)
         last = steps == length - 2
         success = last & bool(episode["success"])
@@ -299,7 +301,6 @@ def demo_replay(dataset: Dataset, frozen: Frozen, env_config: EnvConfig, rng) ->
         rewards.append(terms["reward_success"] + terms["reward_distance"])
         terminated.append(success)
         done.append(last)
-        start_row += length
     rows, nxt = np.concatenate(rows), np.concatenate(nxt)
     rewards, terminated, done = (np.concatenate(x) for x in (rewards, terminated, done))
     k_obs, k_next = jax.random.split(rng)
