@@ -110,14 +110,17 @@ ablation: install
 
 # The paper's Tables 1-5 (README, "The paper's tables"): every task, 3 seeds, resumable (run it again after an
 # interruption: what is done is skipped); limit it with TASKS=, SEEDS=, TABLES=, METHODS=; writes
-# runs/paper/tables.md.
+# runs/paper/tables.md. RESULTS=DIR keeps the small results (evaluations, online curves, tables) there instead:
+# a committed DIR resumes the sweep on a machine without its runs.
 TASKS ?= usb plug key card pick
 SEEDS ?= 0 1 2
 TABLES ?= 1 2 3 4 5
 METHODS ?=
+RESULTS ?=
 paper: install
 	$(PY) experiments/paper_tables.py --out runs/paper --preset $(PRESET) --tasks $(TASKS) --seeds $(SEEDS) \
-	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--rows $(METHODS))
+	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--rows $(METHODS)) \
+	    $(if $(strip $(RESULTS)),--results $(RESULTS))
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed

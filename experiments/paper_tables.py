@@ -1,25 +1,28 @@
 """The paper's Tables 1-5 in simulation: trains and evaluates everything they need, resumably, then writes them.
 
-  python experiments/paper_tables.py --out runs/paper [--tasks usb plug] [--seeds 0 1 2] [--tables 1 4]
-      [--rows vital_bc vital] [--preset cpu] [--episodes 50] [--plan]
-  (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4" METHODS="vital_bc vital")
+  python experiments/paper_tables.py --out runs/paper [--results DIR] [--tasks usb plug] [--seeds 0 1 2]
+      [--tables 1 4] [--rows vital_bc vital] [--preset cpu] [--episodes 50] [--plan]
+  (make paper TASKS="usb" SEEDS="0 1 2" TABLES="1 4" METHODS="vital_bc vital" RESULTS=DIR)
 
 Per task, under OUT/TASK/: `demos/` (32 expert demonstrations, 6 Hz; one set for every seed, as in the
 paper), `METHOD/seedS/` (BC: baku, visk, vital_bc, baku_semantic, each seed a whole run and all of a
 method's seeds in one train_bc.py process; RL: vital and rlpd on vital_bc's seed S, visual_residual on
 baku's), `localiser/`, and `eval/METHOD_seedS_SETTING[_REACH].json` (eval.py, 50 episodes from its own
-seed: starts no demonstration saw). Only the jobs the chosen tables need are planned. A job is done when
-its outputs exist (a trainer's `done` marker is written after it exits cleanly; a killed trainer resumes
-from its checkpoint when the command runs again); the plan runs in order (per task: the demonstrations, the
-localiser, then each method's training followed by its evaluations), printing each job with the time left
-estimated from the jobs finished so far. Then OUT/tables.json (one record per table, task, method,
-setting and seed: `episodes`, `successes`, `outcomes` — each episode's success in the order of the starts
-every method shares, or null), OUT/tables.md (the paper's numbers beside ours: the mean over seeds, the
-min-max and a 95 % Wilson interval over the pooled episodes) with the paper's four claims tested and each
-residual set against its base start by start, OUT/results.md (the same compactly, a table per task; with
---readme FILE also spliced into FILE's generated block, as the README's results section is), and
-OUT/curves.png (online success per seed of ViTaL and RLPD). --report writes them from what exists and runs
-nothing.
+seed: starts no demonstration saw) and `eval/METHOD_seedS_online.json` (an RL run's online episodes, for
+its curve); with --results DIR, `DIR/TASK/eval/` holds those instead, and the tables, while the runs stay
+in OUT. Only the jobs the chosen tables need are planned. A job is done when its outputs exist (a
+trainer's `done` marker is written after it exits cleanly; a killed trainer resumes from its checkpoint
+when the command runs again), and a trainer is not needed once every result it feeds is in: the small
+results of a sweep, kept (committed), resume it on a machine that has none of its runs. The plan runs in
+order (per task: the demonstrations, the localiser, then each method's training followed by its
+evaluations), printing each job with the time left estimated from the jobs finished so far. Then (in the
+results' directory) tables.json (one record per table, task, method, setting and seed: `episodes`,
+`successes`, `outcomes` — each episode's success in the order of the starts every method shares, or null),
+tables.md (the paper's numbers beside ours: the mean over seeds, the min-max and a 95 % Wilson interval
+over the pooled episodes) with the paper's four claims tested and each residual set against its base start
+by start, results.md (the same compactly, a table per task; with --readme FILE also spliced into FILE's
+generated block, as the README's results section is), and curves.png (online success per seed of ViTaL
+and RLPD). --report writes them from what exists and runs nothing.
 """
 
 from __future__ import annotations
@@ -91,6 +94,7 @@ NAMES = {"baku": "BAKU", "visk": "ViSk", "rlpd": "RLPD", "vital_bc": "ViTaL-BC",
          "visual_residual": "visual BC + residual RL", "baku_semantic": "BAKU + semantic aug."}
 BC_METHODS = ("baku", "visk", "vital_bc", "baku_semantic")
 RL_BASE = {"vital": "vital_bc", "rlpd": "vital_bc", "visual_residual": "baku"}  # RL method -> its BC run
+RL_METHODS = ("vital", "visual_residual", "rlpd")  # in the order they train
 # Seconds each kind of job takes with the cpu preset on a 2-core machine, per seed trained or setting
 # evaluated (the stages of `make train`, README): the first estimate; once jobs finish, the estimate is
 # scaled by how long they actually took.
@@ -107,6 +111,7 @@ class Job:
     commands: tuple[tuple[str, ...], ...]  # run in order, each must succeed
     outputs: tuple[Path, ...]
     markers: tuple[Path, ...] = ()
+    seeds: tuple[int, ...] = ()  # an evaluation's: the seeds it evaluates
 
     def done(self) -> bool:
         return all(p.exists() for p in self.outputs)
@@ -131,33 +136,29 @@ def eval_path(out: Path, task: str, method: str, seed: int, setting: str, reach:
     return out / task / "eval" / f"{method}_seed{seed}_{setting}{'_' + reach if reach else ''}.json"
 
 
-def seeds_to_train(method_dir: Path, seeds) -> tuple[list[int], tuple[Path, ...]]:
-    """The seeds of a method's trainer job not finished yet, and every seed's `done` marker."""
-    markers = tuple(method_dir / f"seed{s}" / "done" for s in seeds)
-    return [s for s, marker in zip(seeds, markers) if not marker.exists()], markers
+def online_path(results: Path, task: str, method: str, seed: int) -> Path:
+    """An RL run's online episodes, kept beside its evaluations (`keep_online`): what its curve is drawn from."""
+    return results / task / "eval" / f"{method}_seed{seed}_online.json"
 
 
-def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=None) -> list[Job]:
+def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=None, results: Path | None = None
+         ) -> list[Job]:
     """The jobs the chosen tables need, in an order that respects their dependencies; with `methods`, only the
-    cells of those methods (and the BC runs their residuals start from)."""
+    cells of those methods (and the BC runs their residuals start from). Runs go to `out`, the small results
+    (evaluations, online curves) to `results` (default: `out`).
+
+    A trainer is planned for the seeds whose run is not finished and still feeds a result that is missing: one
+    of its evaluations, its online curve (RL), or an RL run that starts from it (BC); the demonstrations while
+    a BC seed is to train, the localiser while an evaluation with it is missing. So a sweep whose results were
+    kept (committed) resumes on a machine without its runs, training only what its missing cells need."""
+    results = out if results is None else results
     needed = [c for c in cells(tables, tasks) if methods is None or c[2] in methods]
     jobs = []
     for task in [t for t in TASKS if t in {c[1] for c in needed}]:
         root = out / task
         methods = {c[2] for c in needed if c[1] == task}
         bc_methods = [m for m in BC_METHODS if m in methods | {RL_BASE[r] for r in methods if r in RL_BASE}]
-        demos = root / "demos"
-        jobs.append(Job(f"{task}: demonstrations", "demos", (
-            script("collect", "--task", task, "--episodes", 32, "--preset", preset, "--out", root / "demos_30hz"),
-            script("subsample", "--data", root / "demos_30hz", "--hz", 6, "--out", demos)),
-            (demos / "metadata.json",)))
-        if any(c[4] == "learned" for c in needed if c[1] == task):
-            localiser = root / "localiser"
-            # train_localiser.py does not resume (5 minutes): a killed one starts over.
-            jobs.append(Job(f"{task}: localiser", "localiser", (("rm", "-rf", str(localiser)),
-                                                                 script("train_localiser", "--task", task, "--out",
-                                                                        localiser)),
-                            (localiser / "done",), (localiser / "done",)))
+        rl_methods = [m for m in RL_METHODS if m in methods]
         # One evaluation process per method and localiser: it loads each seed's policy once and evaluates the
         # settings whose results are missing, each setting's rollout compiled once for all the seeds (the
         # cells two tables share are evaluated once).
@@ -165,11 +166,37 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
         for _, _, method, setting, reach in sorted({c for c in needed if c[1] == task}, key=str):
             if setting not in groups.setdefault((method, reach), []):
                 groups[(method, reach)].append(setting)
+        evals = {key: eval_job(out, task, *key, settings, seeds, episodes, results) for key, settings in groups.items()}
+        assert {m for m, _ in groups} <= set(bc_methods + rl_methods), f"{task}: cells of a method no job trains"
+
+        def to_train(method, feeds):
+            """The seeds of `method` whose run is not finished and feeds a missing result (`feeds(seed)`)."""
+            unevaluated = {s for (m, _), job in evals.items() if m == method and not job.done() for s in job.seeds}
+            return [s for s in seeds
+                    if not (root / method / f"seed{s}" / "done").exists() and (s in unevaluated or feeds(s))]
+
+        train = {m: to_train(m, lambda s, m=m: not online_path(results, task, m, s).exists()) for m in rl_methods}
+        train |= {b: to_train(b, lambda s, b=b: any(s in train[r] for r in rl_methods if RL_BASE[r] == b))
+                  for b in bc_methods}
+        demos = root / "demos"
+        jobs.append(Job(f"{task}: demonstrations", "demos", (
+            script("collect", "--task", task, "--episodes", 32, "--preset", preset, "--out", root / "demos_30hz"),
+            script("subsample", "--data", root / "demos_30hz", "--hz", 6, "--out", demos)),
+            (demos / "metadata.json",) if any(train[b] for b in bc_methods) else ()))
+        if any(reach == "learned" for _, reach in evals):
+            localiser = root / "localiser"
+            wanted = any(not job.done() for (_, reach), job in evals.items() if reach == "learned")
+            # train_localiser.py does not resume (5 minutes): a killed one starts over.
+            jobs.append(Job(f"{task}: localiser", "localiser", (("rm", "-rf", str(localiser)),
+                                                                 script("train_localiser", "--task", task, "--out",
+                                                                        localiser)),
+                            (localiser / "done",) if wanted else (), (localiser / "done",)))
         # Each method's evaluations right after its training (the BC runs first: the residuals start from
-        # them), so a sweep stopped part of the way through a task has already tabled what it trained.
-        rl_methods = [m for m in ("vital", "visual_residual", "rlpd") if m in methods]
+        # them), so a sweep stopped part of the way through a task has already tabled what it trained. A trainer
+        # with no seed to train is planned as done (nothing it feeds is missing).
         for method in bc_methods + rl_methods:
-            todo, markers = seeds_to_train(root / method, seeds)
+            todo = train[method]
+            markers = tuple(root / method / f"seed{s}" / "done" for s in todo)
             name = f"{task}: {method} seeds {' '.join(map(str, todo or seeds))}"
             if method in BC_METHODS:
                 # No evaluations during training: the tables' own (after it) are what the runs are judged by.
@@ -184,17 +211,16 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
                                 (script("train_rl", "--task", task, "--method", "rlpd" if method == "rlpd" else "vital",
                                         "--preset", preset, "--bc", root / RL_BASE[method], "--out", root / method,
                                         "--seeds", *(todo or seeds)),), markers, markers))
-            for (_, reach), settings in sorted(((k, v) for k, v in groups.items() if k[0] == method), key=str):
-                jobs.append(eval_job(out, task, method, reach, settings, seeds, episodes))
-        assert {m for m, _ in groups} <= set(bc_methods + rl_methods), f"{task}: cells of a method no job trains"
+            jobs += [job for (m, _), job in sorted(evals.items(), key=str) if m == method]
     return jobs
 
 
-def eval_job(out: Path, task: str, method: str, reach: str | None, settings: list[str], seeds, episodes: int) -> Job:
+def eval_job(out: Path, task: str, method: str, reach: str | None, settings: list[str], seeds, episodes: int,
+             results: Path | None = None) -> Job:
     """One eval.py process for a method's seeds in `settings` (with a localiser: `reach`), of the seeds and
-    settings whose results are missing (all of them when none is)."""
-    root = out / task
-    paths = {(seed, s): eval_path(out, task, method, seed, s, reach) for seed in seeds for s in settings}
+    settings whose results (under `results`, default `out`) are missing (all of them when none is)."""
+    root, results = out / task, out if results is None else results
+    paths = {(seed, s): eval_path(results, task, method, seed, s, reach) for seed in seeds for s in settings}
     missing = [key for key, path in paths.items() if not path.exists()] or list(paths)
     todo_seeds = sorted({seed for seed, _ in missing})
     todo = [s for s in settings if any(setting == s for _, setting in missing)]
@@ -203,8 +229,8 @@ def eval_job(out: Path, task: str, method: str, reach: str | None, settings: lis
                f"{' ' + reach if reach else ''}", "eval_far" if reach else "eval",
                (script("eval", "--run", *(root / method / f"seed{seed}" for seed in todo_seeds), "--setting", *todo,
                        "--episodes", episodes, "--json",
-                       *(eval_path(out, task, method, seed, "{setting}", reach) for seed in todo_seeds), *extra),),
-               tuple(paths.values()))
+                       *(eval_path(results, task, method, seed, "{setting}", reach) for seed in todo_seeds), *extra),),
+               tuple(paths.values()), seeds=tuple(todo_seeds))
 
 
 def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambda job: None) -> None:
@@ -248,12 +274,12 @@ def execute(jobs: list[Job], log_dir: Path, log, run=subprocess.run, after=lambd
         after(job)
 
 
-def records(out: Path, tasks, seeds, tables) -> list[dict]:
+def records(results: Path, tasks, seeds, tables) -> list[dict]:
     """One record per table, task, method, setting (reach) and seed whose evaluation exists."""
     rows = []
     for table, task, method, setting, reach in cells(tables, tasks):
         for seed in seeds:
-            path = eval_path(out, task, method, seed, setting, reach)
+            path = eval_path(results, task, method, seed, setting, reach)
             if path.exists():
                 result = json.loads(path.read_text())
                 rows.append({"table": table, "task": task, "method": method, "setting": setting, "reach": reach,
@@ -469,38 +495,55 @@ def windowed_success(records_: list[dict], window: int = CURVE_WINDOW) -> tuple[
     return steps, rates
 
 
-def base_rate(out: Path, task: str, seed: int, method: str = "vital_bc") -> float | None:
+def base_rate(results: Path, task: str, seed: int, method: str = "vital_bc") -> float | None:
     """A BC method's (ViTaL-BC's) evaluated in-domain success rate for this task and seed, None if it has not
     been evaluated."""
-    path = eval_path(out, task, method, seed, "in_domain", None)
+    path = eval_path(results, task, method, seed, "in_domain", None)
     if not path.exists():
         return None
     result = json.loads(path.read_text())
     return result["successes"] / result["episodes"]
 
 
-def online_records(metrics: Path) -> list[dict]:
-    """The records of an RL run's metrics.jsonl that count online episodes."""
-    return [r for r in map(json.loads, metrics.read_text().splitlines()) if "success_rate" in r]
+ONLINE_FIELDS = ("env_steps", "episodes", "success_rate")
 
 
-def online_dips(out: Path, tasks, seeds) -> list[str]:
+def keep_online(out: Path, results: Path, tasks, seeds) -> None:
+    """Writes each finished RL run's online episodes (the records of its metrics.jsonl that count them, with
+    the fields a curve needs: a few kB) to `online_path` where they are not there yet, so that the curves and
+    the dips outlive the run directory."""
+    for task, method, seed in itertools.product(tasks, RL_METHODS, seeds):
+        run, path = out / task / method / f"seed{seed}", online_path(results, task, method, seed)
+        if (run / "done").exists() and (run / "metrics.jsonl").exists() and not path.exists():
+            rows = [r for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines()) if "success_rate" in r]
+            write_json(path, {field: [r[field] for r in rows] for field in ONLINE_FIELDS})
+
+
+def online_records(results: Path, task: str, method: str, seed: int) -> list[dict]:
+    """An RL run's kept online records (`keep_online`); [] where none were kept."""
+    path = online_path(results, task, method, seed)
+    if not path.exists():
+        return []
+    kept = json.loads(path.read_text())
+    return [dict(zip(ONLINE_FIELDS, values)) for values in zip(*(kept[field] for field in ONLINE_FIELDS))]
+
+
+def online_dips(results: Path, tasks, seeds) -> list[str]:
     """Item 5's "no collapse far below the base on the way", per seed of each residual (ViTaL on ViTaL-BC, the
-    visual residual on BAKU) that has metrics: the lowest point of its online curve (`windowed_success`) and
-    where it lies, its last point, and its base's evaluated in-domain rate. The online episodes explore and the
-    evaluation does not; noise of the exploration's size alone costs the usb and plug bases half their successes
-    or more (README, "What the residual changes"), so a dip below the base is a collapse only where it lies far
-    below what that noise explains."""
+    visual residual on BAKU) whose online records were kept: the lowest point of its online curve
+    (`windowed_success`) and where it lies, its last point, and its base's evaluated in-domain rate. The online
+    episodes explore and the evaluation does not; noise of the exploration's size alone costs the usb and plug
+    bases half their successes or more (README, "What the residual changes"), so a dip below the base is a
+    collapse only where it lies far below what that noise explains."""
     lines = []
     for task, method, seed in itertools.product(tasks, ("vital", "visual_residual"), seeds):
-        metrics = out / task / method / f"seed{seed}" / "metrics.jsonl"
-        steps, rates = windowed_success(online_records(metrics)) if metrics.exists() else ([], [])
+        steps, rates = windowed_success(online_records(results, task, method, seed))
         if not rates:
             continue
         low = rates.index(min(rates))
         text = (f"{NAMES[method]}, {task} seed {seed}: lowest {100 * rates[low]:.0f}% at {steps[low] / 1000:.1f}k "
                 f"env steps, last {100 * rates[-1]:.0f}% at {steps[-1] / 1000:.1f}k")
-        base = base_rate(out, task, seed, RL_BASE[method])
+        base = base_rate(results, task, seed, RL_BASE[method])
         if base is not None:
             text += f"; its base, {NAMES[RL_BASE[method]]}, evaluated {100 * base:.0f}%"
         lines.append(text)
@@ -511,26 +554,26 @@ DIPS_HEAD = ("The residuals' online success on the way (item 5's collapse; windo
              "exploration noise, beside its base's deterministic evaluation):".format(CURVE_WINDOW * 10))
 
 
-def curves(out: Path, tasks, seeds, path: Path) -> bool:
-    """Online success rate per seed of ViTaL and RLPD (from their metrics.jsonl, pooled over windows of
+def curves(results: Path, tasks, seeds, path: Path) -> bool:
+    """Online success rate per seed of ViTaL and RLPD (from their kept online records, pooled over windows of
     episodes: `windowed_success`), beside each seed's base policy, ViTaL-BC, evaluated in-domain (dashed;
-    the online episodes explore, the evaluation does not); False if no RL run has metrics yet."""
+    the online episodes explore, the evaluation does not); False if no RL run's records are kept yet."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    runs = [(task, method, seed, out / task / method / f"seed{seed}" / "metrics.jsonl")
+    runs = [(task, method, seed, online_records(results, task, method, seed))
             for task in tasks for method in ("vital", "rlpd") for seed in seeds]
-    runs = [r for r in runs if r[3].exists()]
+    runs = [r for r in runs if r[3]]
     if not runs:
         return False
     shown = sorted({r[0] for r in runs})
     figure, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 3.5), squeeze=False)
     for axis, task in zip(axes[0], shown):
-        for _, method, seed, metrics in [r for r in runs if r[0] == task]:
-            axis.plot(*windowed_success(online_records(metrics)), color="C0" if method == "vital" else "C1",
+        for _, method, seed, online in [r for r in runs if r[0] == task]:
+            axis.plot(*windowed_success(online), color="C0" if method == "vital" else "C1",
                       alpha=0.5 + 0.15 * seed, label=f"{NAMES[method]} seed {seed}")
         for seed in seeds:
-            base = base_rate(out, task, seed)
+            base = base_rate(results, task, seed)
             if base is not None:
                 axis.axhline(base, color="C2", linestyle="--",
                              alpha=0.5 + 0.15 * seed, label=f"ViTaL-BC seed {seed}, evaluated")
@@ -549,7 +592,7 @@ README_BEGIN = "<!-- paper_tables.py --readme: begin (generated from tables.json
 README_END = "<!-- paper_tables.py --readme: end -->"
 
 
-def results(rows: list[dict], tasks, dips: list[str] = ()) -> str:
+def per_task(rows: list[dict], tasks, dips: list[str] = ()) -> str:
     """The measured cells compactly, one table per task (methods by settings, each cell the mean over seeds
     with the min-max when there are several), then the claims and the residuals against their bases: what
     the README's results section shows (`--readme`); then `dips` (`online_dips`)."""
@@ -589,7 +632,10 @@ def splice_readme(path: Path, text: str) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("runs/paper"))
+    parser.add_argument("--out", type=Path, default=Path("runs/paper"), help="the runs (checkpoints) and logs")
+    parser.add_argument("--results", type=Path, default=None,
+                        help="the small results: evaluations, online curves, the tables (default: --out); a "
+                             "committed one resumes the sweep on a machine without its runs")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--tables", nargs="+", type=int, default=sorted(TABLES), choices=sorted(TABLES))
@@ -617,7 +663,9 @@ def main() -> None:
         parser.error(f"--rows {' '.join(unused)}: no cell of tables {' '.join(map(str, args.tables))} on "
                      f"{' '.join(args.tasks)} has it")
     log = setup_logging()
-    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.rows)
+    results = args.out if args.results is None else args.results
+    keep_online(args.out, results, args.tasks, args.seeds)  # runs that finished before their curve was kept
+    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.rows, results)
     if args.plan:
         for job in jobs:
             print(f"{'done' if job.done() else 'todo'}  {job.name}")
@@ -628,22 +676,23 @@ def main() -> None:
 
     def write_tables(job=None) -> None:
         """The tables from every evaluation so far (after each job: a stopped sweep leaves its results)."""
-        rows = records(args.out, args.tasks, args.seeds, args.tables)
-        dips = online_dips(args.out, args.tasks, args.seeds)
-        write_json(args.out / "tables.json", rows)
-        (args.out / "tables.md").write_text(markdown(rows, args.tables, args.tasks, dips))
-        compact = results(rows, args.tasks, dips)
-        (args.out / "results.md").write_text(compact)
+        keep_online(args.out, results, args.tasks, args.seeds)
+        rows = records(results, args.tasks, args.seeds, args.tables)
+        dips = online_dips(results, args.tasks, args.seeds)
+        write_json(results / "tables.json", rows)
+        (results / "tables.md").write_text(markdown(rows, args.tables, args.tasks, dips))
+        compact = per_task(rows, args.tasks, dips)
+        (results / "results.md").write_text(compact)
         if args.readme is not None:
             splice_readme(args.readme, compact)
-        if (job is None or job.kind in ("rl", "rlpd")) and curves(args.out, args.tasks, args.seeds,
-                                                                 args.out / "curves.png"):
-            log.info("wrote %s", args.out / "curves.png")
+        if (job is None or job.kind in ("rl", "rlpd")) and curves(results, args.tasks, args.seeds,
+                                                                 results / "curves.png"):
+            log.info("wrote %s", results / "curves.png")
 
     if not args.report:
         execute(jobs, args.out / "logs", log, after=write_tables)
     write_tables()
-    log.info("wrote %s, %s and %s%s", args.out / "tables.md", args.out / "tables.json", args.out / "results.md",
+    log.info("wrote %s, %s and %s%s", results / "tables.md", results / "tables.json", results / "results.md",
              f" and {args.readme}'s results" if args.readme else "")
 
 

@@ -117,6 +117,39 @@ def test_execution_resumes_skipping_what_is_done_and_names_a_failure(tmp_path):
     assert all((r["table"], r["setting"], r["episodes"], r["successes"]) == (1, "in_domain", 10, 6) for r in rows)
 
 
+def test_a_sweep_with_its_results_kept_resumes_without_its_runs(tmp_path):
+    """Results kept (committed) from a sweep whose runs are gone: nothing is trained again until a result is
+    missing, and then only the chain that makes it: the trainer of that cell and the BC run it starts from."""
+    log, kept = setup_logging(), tmp_path / "kept"
+    first = paper_tables.plan(tmp_path / "gone", ["pick"], [0, 1], [1], "cpu", 10, results=kept)
+    paper_tables.execute(first, tmp_path / "logs", log, fake_run([]))
+    paper_tables.keep_online(tmp_path / "gone", kept, ["pick"], [0, 1])
+    assert not paper_tables.online_path(kept, "pick", "vital", 0).exists()  # the fake trainers log no metrics
+    for method, seed in [("vital", 0), ("vital", 1), ("rlpd", 0), ("rlpd", 1)]:
+        paper_tables.write_json(paper_tables.online_path(kept, "pick", method, seed),
+                                {"env_steps": [80], "episodes": [1], "success_rate": [1.0]})
+
+    def todo(out):
+        calls = []
+        jobs = paper_tables.plan(out, ["pick"], [0, 1], [1], "cpu", 10, results=kept)
+        paper_tables.execute(jobs, out / "logs", log, fake_run(calls))
+        return [j.name for j in jobs if j.outputs and not any(p.exists() for p in j.outputs)], calls
+
+    assert todo(tmp_path / "fresh") == ([], [])  # every cell and curve is in: no demonstrations, no training
+    paper_tables.eval_path(kept, "pick", "vital", 1, "in_domain", None).unlink()
+    paper_tables.online_path(kept, "pick", "rlpd", 0).unlink()
+    calls = todo(tmp_path / "again")[1]
+    trained = [(c[1].split("/")[-1], arguments(c, "--method"), arguments(c, "--seeds")) for c in calls
+               if c[1].endswith(("train_bc.py", "train_rl.py"))]
+    # ViTaL seed 1 for its evaluation, RLPD seed 0 for its curve; both on ViTaL-BC's seeds 0 and 1, once
+    assert trained == [("train_bc.py", ["vital_bc"], ["0", "1"]), ("train_rl.py", ["vital"], ["1"]),
+                       ("train_rl.py", ["rlpd"], ["0"])]
+    evaluated = [arguments(c, "--run") for c in calls if c[1].endswith("eval.py")]
+    assert evaluated == [[str(tmp_path / "again" / "pick" / "vital" / "seed1")]]
+    assert any(c[1].endswith("collect.py") for c in calls)
+    assert todo(tmp_path / "again")[1] == []
+
+
 def test_wilson_interval_matches_its_closed_forms():
     z2 = 1.959964 ** 2
     assert paper_tables.wilson(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))
@@ -176,21 +209,29 @@ def test_online_curves_pool_the_episodes_of_a_window_and_runs_are_set_against_th
     assert paper_tables.against_base(rows) == [
         "ViTaL on ViTaL-BC, usb: seed 0 30% vs 20% (+10), seed 1 8% vs 12% (-4)"]
     # The online dips: per residual seed with metrics, the lowest windowed point, the last, and its base's rate.
-    runs = tmp_path / "runs"
+    # The online records of each finished RL run are kept beside the evaluations (a run still training, or
+    # one that never finished, has none kept), and the dips read them there, without the runs.
+    runs, kept = tmp_path / "runs", tmp_path / "results"
     for method, seed, window_rates in [("vital", 0, [(2, 0.5), (2, 0.0), (4, 0.25)]), ("vital", 1, [(1, 1.0)]),
-                                       ("visual_residual", 1, [(4, 0.5), (4, 0.0)])]:
+                                       ("visual_residual", 1, [(4, 0.5), (4, 0.0)]), ("vital", 2, [(4, 0.5)])]:
         (runs / "usb" / method / f"seed{seed}").mkdir(parents=True)
         (runs / "usb" / method / f"seed{seed}" / "metrics.jsonl").write_text("".join(
-            json.dumps({"env_steps": 800 * (i + 1), "episodes": e, "success_rate": r}) + "\n"
-            for i, (e, r) in enumerate([(0, 0.0)] * (paper_tables.CURVE_WINDOW - 1) + window_rates)))
-    (runs / "usb" / "eval").mkdir()
+            json.dumps({"env_steps": 800 * (i + 1), "episodes": e, "success_rate": r, "critic_loss": 1.0}) + "\n"
+            for i, (e, r) in enumerate([(0, 0.0)] * (paper_tables.CURVE_WINDOW - 1) + window_rates))
+            + json.dumps({"env_steps": 0, "eval_success": 0.5}) + "\n")  # not an online record
+        if seed != 2:
+            (runs / "usb" / method / f"seed{seed}" / "done").write_text("{}")
+    paper_tables.keep_online(runs, kept, ["usb", "plug"], [0, 1, 2])
+    online = json.loads(paper_tables.online_path(kept, "usb", "vital", 0).read_text())
+    assert sorted(online) == ["env_steps", "episodes", "success_rate"] and len(online["episodes"]) == 22
+    assert not paper_tables.online_path(kept, "usb", "vital", 2).exists()
     for name, successes in [("vital_bc_seed0", 10), ("baku_seed1", 26), ("vital_bc_seed1_scene", 40)]:
         setting = "" if name.endswith("scene") else "_in_domain"  # a scene evaluation is not the base's rate
-        path = runs / "usb" / "eval" / f"{name}{setting}.json"
+        path = kept / "usb" / "eval" / f"{name}{setting}.json"
         path.write_text(json.dumps({"episodes": 50, "successes": successes}))
     # ViTaL seed 0's windows end at records 20, 21, 22: 1 of 2, 1 of 4, 2 of 8 successes; seed 1 has no base
     # evaluated in-domain; the visual residual's base is BAKU's seed 1 (windows: 2 of 4, then 2 of 8)
-    assert paper_tables.online_dips(runs, ["usb", "plug"], [0, 1, 2]) == [
+    assert paper_tables.online_dips(kept, ["usb", "plug"], [0, 1, 2]) == [
         "ViTaL, usb seed 0: lowest 25% at 16.8k env steps, last 25% at 17.6k; its base, ViTaL-BC, evaluated 20%",
         "ViTaL, usb seed 1: lowest 100% at 16.0k env steps, last 100% at 16.0k",
         "visual BC + residual RL, usb seed 1: lowest 25% at 16.8k env steps, last 25% at 16.8k; its base, BAKU, "
@@ -220,7 +261,7 @@ def test_residual_and_base_are_paired_start_by_start_with_an_exact_sign_test(tmp
     # The README's generated block is replaced between its markers, and a README without them is refused.
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{paper_tables.README_BEGIN}\nold\n{paper_tables.README_END}\noutro\n")
-    text = paper_tables.results(rows, ["usb"])
+    text = paper_tables.per_task(rows, ["usb"])
     assert "| ViTaL | 62 % (50–75) |" in text and "| ViTaL-BC | 25 % (0–50) |" in text
     paper_tables.splice_readme(readme, text)
     assert readme.read_text() == f"intro\n{paper_tables.README_BEGIN}\n{text}{paper_tables.README_END}\noutro\n"
