@@ -194,3 +194,39 @@ def test_expert_deciding_at_6_hz_executes_each_decision_in_parts(expert_runs):
                                atol=1e-9)
     with pytest.raises(ValueError, match="decision_hz"):
         experts.make_expert(env, dataclasses.replace(config, decision_hz=7.0))
+
+
+def test_the_insertion_operator_acts_on_a_touch_its_reaction_time_after_it(expert_runs):
+    """Descending, the operator goes on descending for round(reaction * hz) decisions after the skin first feels
+    the rim (an operator who sees, not feels, the contact), then presses by touch and searches; with no
+    reaction time it does at the first touching decision, as the experts before the habit did."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    from vital_jax.envs import experts
+
+    env = expert_runs("usb").env
+    tactile = jnp.zeros(15).at[3].set(200.0)  # the rim pressed hard: far above the touch threshold and press_uT
+    obs = {"tactile": tactile, "touch": jnp.asarray([1.0, 0.0, 0.0, 0.0]),
+           "privileged": {"tool_pos": jnp.asarray([0.0005, 0.0, 0.013 + env.task.depth]),  # on the rim
+                          "goal_pos": jnp.asarray([0.0, 0.0, 0.013]), "goal_yaw": jnp.float32(0.0),
+                          "ee_pose": jnp.asarray([0.0, 0.0, 0.1, 0.0])}}
+    step = env.config.max_speed / 30.0
+    for reaction, waits in [(0.2, 6), (0.25, 8), (0.0, 0)]:  # round(0.2 * 30), round(7.5), none
+        config = dataclasses.replace(experts.ExpertConfig(), reaction_range=(reaction, reaction), jitter_std=0.0,
+                                     hesitation_prob=0.0)
+        decide = jax.jit(experts.insertion_expert(env, config, 30.0))
+        state = experts.init(jax.random.PRNGKey(0), config).replace(phase=jnp.int32(1), gain=jnp.float32(1.0))
+        assert float(state.reaction) == pytest.approx(reaction)
+        dz, phases = [], []
+        for _ in range(waits + 2):
+            action, state = decide(obs, state)
+            dz.append(float(action[2]))
+            phases.append(int(state.phase))
+        # The first touching decision and `waits` more descend slowly (the approach near the entrance; without a
+        # reaction time the first touching one alone, as before), then it is on the rim, lifting off the press.
+        assert phases == [1] * waits + [2, 2] and int(state.felt) == 0
+        np.testing.assert_allclose(dz[:-1], [-0.15 * step] * (waits + 1), rtol=1e-5)
+        assert dz[-1] > 0

@@ -3,9 +3,10 @@
 Each expert is a pure function `act(obs, expert_state) -> (action, expert_state)` on one world (vmap it),
 producing the same relative EE actions a policy produces. Teleoperation is imitated with three habits:
 per-step Gaussian jitter, an episode-wide gain above or below 1 (small overshoots and undershoots), and
-brief hesitations (a few decisions of no motion, started at random). Experts record at 30 Hz and decide at
-`ExpertConfig.decision_hz` (30 Hz by default; each decision is executed in equal parts over the control
-steps until the next, `make_expert`).
+brief hesitations (a few decisions of no motion, started at random); a fourth, a reaction time between an
+insertion's first touch and the operator acting on it, is measured and off by default. Experts
+record at 30 Hz and decide at `ExpertConfig.decision_hz` (30 Hz by default; each decision is executed in
+equal parts over the control steps until the next, `make_expert`).
 
 What an expert knows. Its own tool and hand (the tool point and the hand's pose, as an operator sees and
 feels them) and the skin's readings. Of the target, only a visual estimate: the true hole (or slot) plus an
@@ -64,6 +65,19 @@ class ExpertConfig:
       0.008, hesitation_prob 0.07, hesitation_range (1, 2)) the experts succeed in 27-42 of 50, but
       ViTaL-BC cloned from such usb demonstrations succeeded in 2, 3 and 5 of 50 (seeds 0-2; seed 0's first
       touch 10 mm off, median) where the 30 Hz demonstrations' gave 10, 5 and 4. So the default stays 30 Hz.
+    reaction_range: how long (s) the insertion operator goes on descending after the skin first feels the
+      target, uniform per episode: the time to notice a touch and act on it. The paper's operators teleoperate
+      in VR (OpenTeach) with no haptic feedback, so they notice a contact by eye — the hand stops, the tool
+      deflects — about a visual reaction time (0.2-0.25 s) after it, plus the teleoperation loop's latency;
+      an operator who reacts within one 30 Hz decision is one no person is. Why it matters to what is
+      learned: a 6 Hz policy cannot stop within its step either (a 1.5 mm descent step that meets the rim
+      early becomes lead, up to the controller's 36 N), and demonstrations that never land hard never show
+      what to do on a rim pressed at the skin's stop — where they press that hard only pushing a tool home,
+      and hold still. Measured, not kept (docs/results/expert_reaction_usb.json, README "Demonstrations"):
+      at (0.15, 0.35) s the usb demonstrations show 42 steps on a rim above 100 µT, lifting (none before),
+      the expert succeeds in 32 of 38 attempts (32 of 33), and ViTaL-BC cloned from them in 5, 3 and 0 of 50
+      (seeds 0-2) against 10, 5 and 4. The default (0, 0): the operator reacts at the next decision, and
+      the demonstrations are those of the experts before this field, bit for bit.
     press_step: the largest move of the press by touch in one decision (m): down at half of it while the skin
       feels nothing, up at a quarter. 2 mm, the 30 Hz step; kept at 2 mm when deciding at 6 Hz: on a stiff
       contact, where 1 N is a few hundredths of a millimetre of the controller's lead, a step that grew
@@ -91,6 +105,7 @@ class ExpertConfig:
     spiral_speed: float = 0.015
     decision_hz: float = 30.0
     press_step: float = 0.002
+    reaction_range: tuple[float, float] = (0.0, 0.0)
 
 
 @struct.dataclass
@@ -105,16 +120,21 @@ class ExpertState:
     anchor: jax.Array  # (3,): where the search started (m, world frame): the tool point (insertion), the hand (card)
     tick: jax.Array  # control steps since the episode began (a decision at every decision_hz period)
     held: jax.Array  # (5,): the part of the last decision each control step executes (the first A values)
+    reaction: jax.Array  # s: this episode's delay between a first touch and acting on it (insertion)
+    felt: jax.Array  # decisions since the skin first felt the target while descending (0: not yet)
 
 
 def init(rng: jax.Array, config: ExpertConfig = ExpertConfig()) -> ExpertState:
     rng, k_gain, k_align, k_estimate = jax.random.split(rng, 4)
     gain = jax.random.uniform(k_gain, (), minval=config.gain_range[0], maxval=config.gain_range[1])
     align = jax.random.uniform(k_align, (), minval=config.align_range[0], maxval=config.align_range[1])
+    # Drawn from the estimate's key folded, so that the draws above stay those of the experts before it.
+    reaction = jax.random.uniform(jax.random.fold_in(k_estimate, 1), (), minval=config.reaction_range[0],
+                                  maxval=config.reaction_range[1])
     zero = jnp.array(0, jnp.int32)
     return ExpertState(rng=rng, gain=gain, align=align, pause=zero, phase=zero, timer=zero,
                        estimate_error=jax.random.normal(k_estimate, (4,)), anchor=jnp.zeros(3), tick=zero,
-                       held=jnp.zeros(5))
+                       held=jnp.zeros(5), reaction=reaction, felt=zero)
 
 
 def _step_limits(env: VisuotactileEnv, hz: float):
@@ -196,7 +216,8 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig, hz: float):
     """Finds the hole by eye to a millimetre or two, and the rest of the way by feel (USB, plug, key).
 
     Phases: 0, above the estimated hole, 6 mm over its entrance, turning the hand to its estimated yaw; once
-    judged aligned, 1, descend slowly until the skin feels something; touching high (near the estimated
+    judged aligned, 1, descend slowly until the skin feels something and for the episode's reaction time
+    after (`ExpertConfig.reaction_range`, none by default); touching high (near the estimated
     entrance) means the rim: 2, press by touch (hold the strongest channel at `press_uT`: move down when it
     reads less, up when more) and search on a spiral about where it landed, until the tool has sunk
     below the rim it landed on — it dropped into the hole — then 3, push it home by touch
@@ -252,13 +273,17 @@ def insertion_expert(env: VisuotactileEnv, config: ExpertConfig, hz: float):
         rim = touching & (tip[2] > entrance_z - 0.5 * depth)
         # Pushing home but stopped high, pressing as on a rim: the drop was a false one; search again.
         on_rim = (reading > config.press_uT) & (tip[2] > state.anchor[2] - 0.5 * sunk)
+        # Descending, the operator acts on a touch only its reaction time after the skin first felt it.
+        reacted = state.felt >= jnp.round(state.reaction * hz)
         advance_to = jnp.select(
-            [(phase == 0) & aligned, (phase == 1) & rim, (phase == 1) & touching,
+            [(phase == 0) & aligned, (phase == 1) & rim & reacted, (phase == 1) & touching & reacted,
              (phase == 2) & (tip[2] < state.anchor[2] - sunk), (phase == 3) & on_rim],
             [1, 2, 3, 3, 2], phase)
         changed = advance_to != phase
         anchor = jnp.where((advance_to == 2) & changed, tip, state.anchor)
-        return action, new.replace(phase=advance_to, timer=jnp.where(changed, 0, state.timer + 1), anchor=anchor)
+        felt = jnp.where((advance_to == 1) & (touching | (state.felt > 0)), state.felt + 1, 0)
+        return action, new.replace(phase=advance_to, timer=jnp.where(changed, 0, state.timer + 1), anchor=anchor,
+                                   felt=felt)
 
     return act
 
