@@ -72,17 +72,22 @@ def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array,
                  touch: jax.Array, relevance: jax.Array | None = None, key: jax.Array | None = None,
                  augment_config: AugmentConfig | None = None) -> dict:
     """Network inputs from raw observations (B, history, ...): images as float in [0, 1], augmented when a
-    key is given (training; with `augment_config`, default config.augment); tactile (µT) normalised, followed
+    key is given (training; with `augment_config`, default config.augment: the images, and the tactile
+    readings by `tactile_noise_uT` of fresh noise); tactile (µT) normalised, followed
     with model.touch_memory by the touch memory `touch` (B, history, 4) with its moves in units of
     `spaces.TOUCH_MEMORY_SCALE`. The one preprocessing shared by training, evaluation, the RL replay and
     deployment."""
     batch, history = wrist_rgb.shape[:2]
     flat = wrist_rgb.reshape((batch * history,) + wrist_rgb.shape[2:])
+    augment_config = augment_config or config.augment
     if key is None:
         images = flat.astype(jnp.float32) / 255.0
     else:
+        if config.model.use_tactile and augment_config.tactile_noise_uT > 0:  # the images' key is left as it is
+            noise = jax.random.normal(jax.random.fold_in(key, 1), tactile.shape)
+            tactile = tactile + augment_config.tactile_noise_uT * noise
         mask = None if relevance is None else relevance.reshape((batch * history,) + relevance.shape[2:])
-        images = augment(key, flat, mask, augment_config or config.augment)
+        images = augment(key, flat, mask, augment_config)
     inputs = {"wrist_rgb": images.reshape(wrist_rgb.shape[:2] + images.shape[1:])}
     if config.model.use_tactile:
         inputs["tactile"] = normaliser.tactile(tactile)
