@@ -11,7 +11,11 @@ lowest height over the hole's bottom (the task's depth: still on the rim; 0: sea
 highest (pick: the block's highest lift, against -50 mm at rest and 0 at the goal); `final_height_mm`, at the
 episode's last observation (its success, or the time limit); `success`. With
 --data the same for the demonstrations (their privileged poses). Prints medians and writes every episode.
-With --noiseless-skin the worlds' skin reads without noise or drift. With --ensemble-m (a BC run) the policy
+With --noiseless-skin the worlds' skin reads without noise or drift. With --press-governor UT (an insertion) the
+policy is also measured with a light press imposed on it, a diagnostic with privileged knowledge: while the tool
+point is above the hole's entrance (on the rim) and the skin reads more than UT µT, the policy's dz is replaced
+by a lift of 0.5 mm per UT above it (at most 1 mm a step), as the experts' press regulates (`experts._press`);
+what the cloned policy would do if only its press were light. With --ensemble-m (a BC run) the policy
 is measured once per rule for acting on its chunks: "off" (the newest chunk's first action) or a temporal
 ensemble with that m (README, "BC design choices").
 """
@@ -50,6 +54,22 @@ def summary(records: list[dict]) -> dict:
                                                       "max_height_mm", "final_height_mm")}}
 
 
+def governed(act, init, params, threshold_uT: float, depth: float):
+    """`act` with its dz replaced by a lift while the tool point is above the hole's entrance (`depth` over the
+    goal, less 1 mm) and the strongest channel reads above `threshold_uT`: 0.5 mm per threshold above it, at
+    most 1 mm a step (a P-press on the skin, as the experts' `_press`)."""
+    import jax.numpy as jnp
+
+    def governed_act(params_, obs, state):
+        action, state = act(params_, obs, state)
+        p = obs["privileged"]
+        reading = jnp.max(jnp.abs(obs["tactile"]))
+        on_rim = p["tool_pos"][2] - p["goal_pos"][2] > depth - 0.001
+        lift = jnp.minimum(0.0005 * (reading - threshold_uT) / threshold_uT, 0.001)
+        return action.at[2].set(jnp.where(on_rim & (reading > threshold_uT), lift, action[2])), state
+    return governed_act, init, params
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True, help="a BC or RL run directory")
@@ -59,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--ensemble-m", nargs="+", default=None, metavar="RULE",
                         help="BC runs: measure under each rule, 'off' or an ensembling rate m")
+    parser.add_argument("--press-governor", type=float, default=None, metavar="UT",
+                        help="also measure with the press on the rim held near UT µT (privileged; a diagnostic)")
     parser.add_argument("--noiseless-skin", action="store_true",
                         help="evaluate with the skin's noise and drift off (what its noise costs the policy)")
     return parser
@@ -89,10 +111,14 @@ def main() -> None:
         env_config = dataclasses.replace(env_config, tactile=dataclasses.replace(env_config.tactile, noise_std=0.0,
                                                                                  drift_std=0.0))
     env = eval_env(policy.task, "in_domain", env_config, args.episodes)
+    if args.press_governor is not None:
+        if args.press_governor <= 0 or env.task.name not in ("usb", "plug", "key"):
+            parser.error("--press-governor: a threshold > 0 µT, on an insertion (usb, plug, key)")
+        rules["press_governor"] = governed(*rules["config"], args.press_governor, env.task.depth)
     out = {"checkpoint": str(args.run), "seed": args.seed, "noiseless_skin": args.noiseless_skin}
     for rule, (act, init, params) in rules.items():
         result = evaluate(env, act, init, args.episodes, args.seed, params=params, keep=("tactile", "touch"))
-        name = "policy" if rule == "config" else f"policy_ensemble_{rule}"
+        name = {"config": "policy", "press_governor": "policy_press_governor"}.get(rule, f"policy_ensemble_{rule}")
         out[name] = [episode_record(e["tactile"], e["touch"], e["privileged"]["tool_pos"],
                                     e["privileged"]["goal_pos"], e["success"]) for e in result["episodes_data"]]
     if args.data is not None:

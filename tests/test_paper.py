@@ -351,3 +351,27 @@ def test_landing_record_reads_heights_lateral_and_touch_from_a_hand_made_episode
     assert record["search_mm"] == pytest.approx(2.0) and record["peak_uT"] == pytest.approx(7.0)
     heights = (record["min_height_mm"], record["max_height_mm"], record["final_height_mm"])
     assert heights == pytest.approx((-50, -20, -49))
+
+
+def test_the_press_governor_lifts_only_a_hard_press_on_the_rim():
+    """landing.py's diagnostic: on the rim (the tool point above the entrance, the task's depth over the goal
+    less 1 mm) and above the threshold, dz becomes 0.5 mm per threshold above it, at most 1 mm; anywhere else
+    the policy's own action, whole."""
+    import landing
+    import jax.numpy as jnp
+
+    def act(params, obs, state):  # a policy that always pushes down and sideways
+        return jnp.asarray([0.001, -0.002, -0.0015, 0.01]), state + 1
+
+    governed, _, _ = landing.governed(act, None, None, 25.0, depth=0.012)
+
+    def obs(height_mm, reading):
+        return {"tactile": jnp.zeros(15).at[4].set(-reading),
+                "privileged": {"tool_pos": jnp.asarray([0.0, 0.0, 0.1 + height_mm / 1e3]),
+                               "goal_pos": jnp.asarray([0.0, 0.0, 0.1])}}
+
+    for height, reading, dz in [(12.0, 50.0, 0.0005), (11.5, 35.0, 0.0002), (12.0, 200.0, 0.001),  # rim, pressed
+                                (12.0, 20.0, -0.0015), (10.0, 150.0, -0.0015)]:  # light; in the hole (pushing home)
+        action, state = governed(None, obs(height, reading), 0)
+        np.testing.assert_allclose(np.asarray(action), [0.001, -0.002, dz, 0.01], rtol=1e-5, atol=1e-9)
+        assert state == 1
