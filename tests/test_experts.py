@@ -214,12 +214,15 @@ def test_the_insertion_operator_acts_on_a_touch_its_reaction_time_after_it(exper
                           "goal_pos": jnp.asarray([0.0, 0.0, 0.013]), "goal_yaw": jnp.float32(0.0),
                           "ee_pose": jnp.asarray([0.0, 0.0, 0.1, 0.0])}}
     step = env.config.max_speed / 30.0
+    config = dataclasses.replace(experts.ExpertConfig(), jitter_std=0.0, hesitation_prob=0.0)
+    decide = jax.jit(experts.insertion_expert(env, config, 30.0))  # the reaction is the episode's, in its state
+    drawn = [float(experts.init(jax.random.PRNGKey(k), dataclasses.replace(config, reaction_range=(0.15, 0.35))
+                                ).reaction) for k in range(20)]
+    assert 0.15 <= min(drawn) < max(drawn) <= 0.35
+    assert float(experts.init(jax.random.PRNGKey(0), config).reaction) == 0.0  # the default: none
     for reaction, waits in [(0.2, 6), (0.25, 8), (0.0, 0)]:  # round(0.2 * 30), round(7.5), none
-        config = dataclasses.replace(experts.ExpertConfig(), reaction_range=(reaction, reaction), jitter_std=0.0,
-                                     hesitation_prob=0.0)
-        decide = jax.jit(experts.insertion_expert(env, config, 30.0))
-        state = experts.init(jax.random.PRNGKey(0), config).replace(phase=jnp.int32(1), gain=jnp.float32(1.0))
-        assert float(state.reaction) == pytest.approx(reaction)
+        state = experts.init(jax.random.PRNGKey(0), config).replace(
+            phase=jnp.int32(1), gain=jnp.float32(1.0), reaction=jnp.float32(reaction))
         dz, phases = [], []
         for _ in range(waits + 2):
             action, state = decide(obs, state)
