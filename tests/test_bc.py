@@ -125,14 +125,14 @@ def test_loss_counts_only_the_real_steps_of_each_chunk(data_dir):
 
 
 def test_tactile_noise_augmentation_adds_fresh_noise_of_its_std_to_training_inputs_only(data_dir):
-    """`augment.tactile_noise_uT`: in training (a key) each reading gets fresh Gaussian noise of that std in µT
+    """`augment.tactile_noise_std`: in training (a key) each reading gets fresh Gaussian noise of that std in µT
     (seen through the normaliser: std sigma / its scale, a new draw for another key); the images' draws are
     those of the config without it; without a key (evaluation, deployment) nothing is added."""
     config = tiny("visk")
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
     batch = sample_batch(jax.random.PRNGKey(0), jax.device_put(data.arrays), 4096)
     normaliser = data.normaliser()
-    noisy = dataclasses.replace(config, augment=dataclasses.replace(config.augment, tactile_noise_uT=2.0))
+    noisy = dataclasses.replace(config, augment=dataclasses.replace(config.augment, tactile_noise_std=2.0))
     args = (normaliser, batch["wrist_rgb"], batch["tactile"], batch["touch"], batch["relevance"])
     plain = bc.model_inputs(config, *args, jax.random.PRNGKey(4))
     first, second = (bc.model_inputs(noisy, *args, jax.random.PRNGKey(k)) for k in (4, 7))
@@ -144,8 +144,8 @@ def test_tactile_noise_augmentation_adds_fresh_noise_of_its_std_to_training_inpu
     np.testing.assert_array_equal(np.asarray(first["wrist_rgb"]), np.asarray(plain["wrist_rgb"]))
     raw = np.asarray(normaliser.tactile(batch["tactile"]))  # no key: the readings as recorded
     np.testing.assert_array_equal(np.asarray(bc.model_inputs(noisy, *args[:4])["tactile"])[..., :axes], raw)
-    with pytest.raises(ValueError, match="tactile_noise_uT"):
-        dataclasses.replace(config.augment, tactile_noise_uT=-1.0)
+    with pytest.raises(ValueError, match="tactile_noise_std"):
+        dataclasses.replace(config.augment, tactile_noise_std=-1.0)
 
 
 def test_update_changes_params_and_is_deterministic(data_dir):

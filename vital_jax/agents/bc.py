@@ -73,7 +73,7 @@ def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array,
                  augment_config: AugmentConfig | None = None) -> dict:
     """Network inputs from raw observations (B, history, ...): images as float in [0, 1], augmented when a
     key is given (training; with `augment_config`, default config.augment: the images, and the tactile
-    readings by `tactile_noise_uT` of fresh noise); tactile (µT) normalised, followed
+    readings by `tactile_noise_std` of fresh noise); tactile (µT) normalised, followed
     with model.touch_memory by the touch memory `touch` (B, history, 4) with its moves in units of
     `spaces.TOUCH_MEMORY_SCALE`. The one preprocessing shared by training, evaluation, the RL replay and
     deployment."""
@@ -83,9 +83,9 @@ def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array,
     if key is None:
         images = flat.astype(jnp.float32) / 255.0
     else:
-        if config.model.use_tactile and augment_config.tactile_noise_uT > 0:  # the images' key is left as it is
+        if config.model.use_tactile and augment_config.tactile_noise_std > 0:  # the images' key is left as it is
             noise = jax.random.normal(jax.random.fold_in(key, 1), tactile.shape)
-            tactile = tactile + augment_config.tactile_noise_uT * noise
+            tactile = tactile + augment_config.tactile_noise_std * noise
         mask = None if relevance is None else relevance.reshape((batch * history,) + relevance.shape[2:])
         images = augment(key, flat, mask, augment_config)
     inputs = {"wrist_rgb": images.reshape(wrist_rgb.shape[:2] + images.shape[1:])}

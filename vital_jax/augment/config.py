@@ -29,7 +29,7 @@ class AugmentConfig:
     blur_sigma: float = 1.0  # largest Gaussian blur sigma, in background-grid pixels
     # Fresh Gaussian noise (µT, per axis) added to each training sample's tactile reading each time it is drawn:
     # a dataset keeps one draw of the sensor's noise per reading, which a network can learn each sample by; 0: none.
-    tactile_noise_uT: float = 0.0
+    tactile_noise_std: float = 0.0
 
     def __post_init__(self):
         if len(self.family_weights) != len(FAMILY_NAMES):
@@ -44,7 +44,7 @@ class AugmentConfig:
             raise ValueError(f"background_size: must be >= 1, got {self.background_size}")
         if not 0.0 <= self.semantic_prob <= 1.0:
             raise ValueError(f"semantic_prob: must be in [0, 1], got {self.semantic_prob}")
-        if not (self.tactile_noise_uT >= 0.0 and self.tactile_noise_uT < float("inf")):
-            raise ValueError(f"tactile_noise_uT: must be finite and >= 0, got {self.tactile_noise_uT}")
+        if not (self.tactile_noise_std >= 0.0 and self.tactile_noise_std < float("inf")):
+            raise ValueError(f"tactile_noise_std: must be finite and >= 0, got {self.tactile_noise_std}")
         if not 0.0 <= self.blur_prob <= 1.0:
             raise ValueError(f"blur_prob: must be in [0, 1], got {self.blur_prob}")
