@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--background", default=None, help="an image file replacing the green mat and backdrop")
     parser.add_argument("--image-size", type=int, default=None,
                         help="wrist image side in pixels (default: the preset's); small for success-rate tables")
+    parser.add_argument("--supersample", type=int, default=None,
+                        help="rays per pixel side, each pixel their mean (default: the preset's; EnvConfig.supersample)")
     parser.add_argument("--dart-mm", type=float, default=0.0,
                         help="extra executed-action noise, mm per step on x, y, z (DART); the command is recorded")
     parser.add_argument("--keep-failures", action="store_true",
@@ -59,7 +61,8 @@ def main() -> None:
     log = setup_logging()
     num_worlds = min(args.worlds, args.episodes)
     env, act, num_steps = expert_env(args.task, args.preset, num_worlds, image_size=args.image_size,
-                                     setting=args.setting, background=args.background)
+                                     setting=args.setting, background=args.background,
+                                     supersample=args.supersample)
     if args.dart_mm > 0:
         from vital_jax.envs import ActionNoise, Batched
         env = Batched(ActionNoise(env.env, args.dart_mm / 1000))

@@ -68,12 +68,14 @@ def setup_logging() -> logging.Logger:
 
 
 def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None = None, setting: str = "in_domain",
-               background: str | None = None):
+               background: str | None = None, supersample: int | None = None):
     """Returns (Batched env at the expert rate, the one-world expert policy, the number of steps per episode)."""
     from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry
     config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ)
     if image_size is not None:
         config = dataclasses.replace(config, image_size=image_size)
+    if supersample is not None:
+        config = dataclasses.replace(config, supersample=supersample)
     env = registry.load(task, config, num_worlds, setting, background)
     return Batched(env), experts.make_expert(env), episode_steps(env)
 

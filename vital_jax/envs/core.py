@@ -63,6 +63,13 @@ class EnvConfig:
         fastest on a CPU, README "Throughput") or "auto" (the `cpu` preset: native; `resolve_impl`).
         `VisuotactileEnv.impl` is the backend it resolved to.
       image_size: side of the square wrist images, pixels.
+      supersample: rays per pixel side (1: one ray through each pixel's centre). With k > 1 every camera is
+        ray cast at k x image side and each pixel's RGB is the mean of its k x k rays: a camera's pixel
+        integrates the light over its area, and on the robot the policy's image is a 640 x 480 frame
+        averaged down (`cv2.INTER_AREA`, `deploy.policy`), while one ray a pixel point-samples the scene, so
+        an edge a pixel wide jumps a whole pixel as the hand moves a fraction of one. Segmentation and depth
+        keep one ray a pixel, the one nearest its centre (at even k half a fine pixel off it). The ray cast
+        costs k**2 times as much.
       third_person_size: side of the square third-person RGB-D images, pixels; 0 renders none.
       render_depth: also return `wrist_depth` (metres along the optical axis). Off by default: no policy reads
         it. The third-person camera is RGB-D whenever it is on (the localiser deprojects its pixels).
@@ -86,6 +93,7 @@ class EnvConfig:
 
     impl: str = "warp"
     image_size: int = 128
+    supersample: int = 1
     third_person_size: int = 0
     render_depth: bool = False
     control_hz: float = 6.0
@@ -150,6 +158,8 @@ class VisuotactileEnv:
         self.impl = resolve_impl(config.impl)
         self.setting = setting or get_setting("in_domain")
         self.task = dataclasses.replace(task, world=dataclasses.replace(task.world, scenes=self.setting.scenes))
+        if not isinstance(config.supersample, int) or config.supersample < 1:
+            raise ValueError(f"EnvConfig.supersample must be a whole number >= 1, got {config.supersample!r}")
         self.config, self.num_worlds = config, num_worlds
         self.mj_model = build_model(self.task.world)
         m = self.mj_model
@@ -201,7 +211,7 @@ class VisuotactileEnv:
         # emission and per-light ambient terms are compiled in only when a material glows or a light has an
         # ambient colour: both are zero in these worlds, so dropping them changes no pixel.
         self.render_options = dict(
-            cam_res=[(size, size) for size in sizes], use_textures=True, use_shadows=False, render_rgb=True,
+            cam_res=[(size * config.supersample,) * 2 for size in sizes], use_textures=True, use_shadows=False, render_rgb=True,
             render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
             cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2],
             enable_emission=bool(np.any(m.mat_emission > 0)),
@@ -459,16 +469,24 @@ class VisuotactileEnv:
             render_data = mjx.refit_bvh(self._render_model, render_data, rc)
             rgb, depth, seg, _ = mjx.render_with_segmentation(self._render_model, render_data, rc)
             geom = seg[..., 0]
-        out = {}
+        out, k = {}, self.config.supersample
         for camera, (prefix, size) in self._cameras.items():
-            n, adr = size * size, self._pixel_adr[camera]
-            packed = rgb[:, adr["rgb"]: adr["rgb"] + n].reshape(-1, size, size)
-            out[f"{prefix}_rgb"] = jnp.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF],
-                                             axis=-1).astype(jnp.uint8)
-            geom_ids = geom[:, adr["seg"]: adr["seg"] + n].reshape(-1, size, size)
+            fine, adr = size * k, self._pixel_adr[camera]
+
+            def pixels(buffer, kind):
+                return buffer[:, adr[kind]: adr[kind] + fine * fine].reshape(-1, fine, fine)
+
+            packed = pixels(rgb, "rgb")
+            channels = jnp.stack([(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF], axis=-1)
+            if k > 1:  # each pixel the mean of its k x k rays, rounded to the nearest level
+                blocks = channels.reshape(-1, size, k, size, k, 3).astype(jnp.float32)
+                channels = jnp.round(blocks.mean(axis=(2, 4)))
+            out[f"{prefix}_rgb"] = channels.astype(jnp.uint8)
+            centre = (slice(None), slice(k // 2, None, k), slice(k // 2, None, k))  # one ray a pixel
+            geom_ids = pixels(geom, "seg")[centre]
             out[f"{prefix}_seg"] = self._semantic[jnp.where(geom_ids < 0, self.mj_model.ngeom, geom_ids)]
             if self.config.render_depth or prefix == "third":
-                out[f"{prefix}_depth"] = depth[:, adr["depth"]: adr["depth"] + n].reshape(-1, size, size)
+                out[f"{prefix}_depth"] = pixels(depth, "depth")[centre]
         return out
 
     def _to_render_data(self, data: mjx.Data) -> mjx.Data:
