@@ -148,3 +148,26 @@ def test_native_renderer_gives_the_mjx_warp_images():
         assert a.shape == b.shape and a.dtype == b.dtype, name
         np.testing.assert_array_equal(a, b, err_msg=name)
     assert len(np.unique(got[2])) > 5  # the images show the scene, not a blank
+
+
+def test_supersampled_pixels_are_the_mean_of_their_rays():
+    """EnvConfig.supersample = 3: each RGB pixel is the rounded mean of the 3 x 3 pixels of the same camera
+    rendered at three times the side with one ray a pixel (the box filter, computed here in numpy), and the
+    segmentation and depth are that render's centre pixel of each block; the intrinsics stay the image's."""
+    k, worlds = 3, 2
+    base = dataclasses.replace(env_preset("cpu"), impl="native", render_depth=True)
+    envs = {supersample: registry.load("usb", dataclasses.replace(base, image_size=size, third_person_size=size,
+                                                                    supersample=supersample), worlds, setting="scene")
+            for size, supersample in ((SIZE, k), (SIZE * k, 1))}
+    data = jax.jit(jax.vmap(envs[1].reset))(jax.random.split(jax.random.PRNGKey(3), worlds)).data
+    images = {supersample: jax.device_get(env.render(data)) for supersample, env in envs.items()}
+    assert envs[k].intrinsics()["width"] == SIZE
+    for camera in ("wrist", "third"):
+        fine, got = images[1], images[k]
+        want = np.round(fine[f"{camera}_rgb"].astype(np.float64).reshape(worlds, SIZE, k, SIZE, k, 3).mean((2, 4)))
+        np.testing.assert_array_equal(got[f"{camera}_rgb"], want.astype(np.uint8), err_msg=camera)
+        for kind in ("seg", "depth"):
+            np.testing.assert_array_equal(got[f"{camera}_{kind}"], fine[f"{camera}_{kind}"][:, 1::k, 1::k])
+    assert not np.array_equal(images[k]["wrist_rgb"], images[1]["wrist_rgb"][:, 1::k, 1::k])  # not point sampled
+    with pytest.raises(ValueError, match="supersample"):
+        registry.load("usb", dataclasses.replace(base, supersample=0), 1)
