@@ -35,6 +35,7 @@ class BCModelConfig:
     encoder_width: int = 64
     stage_sizes: tuple[int, ...] = (2, 2, 2, 2)
     image_pool: str = "mean"
+    stem_patch: int = 0
     hidden: int = 256
     tactile_dim: int = TACTILE_DIM
     use_tactile: bool = True

@@ -25,7 +25,7 @@ class BCPolicy(nn.Module):
 
     def setup(self):
         c = self.config
-        self.image_encoder = ResNetEncoder(c.stage_sizes, c.encoder_width, c.hidden, c.image_pool)
+        self.image_encoder = ResNetEncoder(c.stage_sizes, c.encoder_width, c.hidden, c.image_pool, c.stem_patch)
         if c.use_tactile:
             self.tactile_encoder = TactileMLP(c.hidden)
         self.action_token = self.param("action_token", nn.initializers.normal(INIT_STD), (c.hidden,))

@@ -119,12 +119,15 @@ class ResNetEncoder(nn.Module):
       width: channels of the stem and the first stage.
       features: size of the output feature vector.
       pool: "mean" or "spatial_softmax".
+      stem_patch: 0 for ResNet's stem (7x7 / 2 convolution, 3x3 / 2 max-pool: the map a quarter of the
+        image's side); p > 0 for one p x p convolution of stride p (ConvNeXt's "patchify" stem: side / p).
     """
 
     stage_sizes: Sequence[int] = (2, 2, 2, 2)
     width: int = 64
     features: int = 256
     pool: str = "mean"
+    stem_patch: int = 0
 
     @nn.compact
     def __call__(self, rgb: jnp.ndarray) -> jnp.ndarray:
@@ -134,9 +137,14 @@ class ResNetEncoder(nn.Module):
         leading = rgb.shape[:-3]
         x = rgb.reshape((-1,) + rgb.shape[-3:])
         x = (x - jnp.asarray(RGB_MEAN)) / jnp.asarray(RGB_STD)
-        x = nn.Conv(self.width, (7, 7), 2, padding=3, use_bias=False, name="stem_conv")(x)
-        x = nn.relu(group_norm(self.width, name="stem_norm")(x))
-        x = stem_max_pool(x)
+        if self.stem_patch:
+            p = self.stem_patch
+            x = nn.Conv(self.width, (p, p), p, padding="VALID", use_bias=False, name="stem_conv")(x)
+            x = nn.relu(group_norm(self.width, name="stem_norm")(x))
+        else:
+            x = nn.Conv(self.width, (7, 7), 2, padding=3, use_bias=False, name="stem_conv")(x)
+            x = nn.relu(group_norm(self.width, name="stem_norm")(x))
+            x = stem_max_pool(x)
         for stage, blocks in enumerate(self.stage_sizes):
             for block in range(blocks):
                 strides = 2 if stage > 0 and block == 0 else 1
