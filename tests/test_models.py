@@ -13,7 +13,7 @@ import pytest
 from vital_jax.models import (ActionHead, BCModelConfig, BCPolicy, CausalTransformer, ResNetEncoder, TactileMLP,
                               bc_loss_fn, bc_model_preset, example_inputs, param_count,
                               train_step_flops_per_sample)
-from vital_jax.models.resnet import spatial_softmax
+from vital_jax.models.resnet import RGB_MEAN, RGB_STD, spatial_softmax
 
 # Two stages keep the last feature map at 4x4 px: at 1x1, GroupNorm over 2 values per group would amplify
 # float rounding (from batching) far above the tolerances below.
@@ -35,7 +35,8 @@ RESNET18_FIRST_TWO_STAGES = 9_408 + 128 + 147_968 + 525_568
 def resnet_count(config: BCModelConfig) -> int:
     """Closed-form parameter count of the ResNet encoder (bias-free convs, 2 GroupNorm params a channel)."""
     width = config.encoder_width
-    count = 7 * 7 * 3 * width + 2 * width
+    kernel = config.stem_patch or 7
+    count = kernel * kernel * 3 * width + 2 * width
     channels_in = width
     for stage, blocks in enumerate(config.stage_sizes):
         channels = width * 2**stage
@@ -116,6 +117,26 @@ def test_resnet_encoder_shape():
     assert features.shape == (BATCH, 3, TINY.hidden)
     # Leading dims are flattened, not mixed: encoding one image alone gives the same feature.
     np.testing.assert_allclose(apply(variables, rgb[1, 2]), features[1, 2], atol=1e-5)
+
+
+PATCH = dataclasses.replace(TINY, stem_patch=4)
+
+
+def test_patchify_stem_is_a_matmul_of_the_image_patches():
+    """stem_patch = p: the stem is one p x p convolution of stride p, no pool: each map cell is the dot product
+    of its own p x p patch of the normalised image with the kernel (numpy), then GroupNorm and ReLU."""
+    p, side = PATCH.stem_patch, PATCH.image_size
+    variables = compiled(PATCH).variables
+    kernel = np.asarray(variables["params"]["image_encoder"]["stem_conv"]["kernel"])  # (p, p, 3, width)
+    rgb = np.asarray(jax.random.uniform(jax.random.key(2), (2, side, side, 3)))
+    _, state = BCPolicy(PATCH).apply(variables, jnp.asarray(rgb), method=lambda m, x: m.image_encoder(x),
+                                     capture_intermediates=True)
+    got = np.asarray(state["intermediates"]["image_encoder"]["stem_conv"]["__call__"][0])
+    x = (rgb - np.asarray(RGB_MEAN)) / np.asarray(RGB_STD)
+    cells = side // p
+    patches = x.reshape(2, cells, p, cells, p, 3).transpose(0, 1, 3, 2, 4, 5).reshape(2, cells, cells, -1)
+    np.testing.assert_allclose(got, patches @ kernel.reshape(-1, kernel.shape[-1]), atol=1e-4)
+    assert got.shape[1:3] == (cells, cells)
 
 
 def test_spatial_softmax_matches_a_reference_loop():
@@ -215,7 +236,7 @@ def test_bad_inputs_raise():
         c.apply(c.variables, inputs["wrist_rgb"])
 
 
-@pytest.mark.parametrize("config", [TINY, VISUAL], ids=["visuotactile", "visual_history3"])
+@pytest.mark.parametrize("config", [TINY, VISUAL, PATCH], ids=["visuotactile", "visual_history3", "patch_stem"])
 def test_param_count_matches_closed_form(config):
     params = compiled(config).variables["params"]
     assert param_count(params["image_encoder"]) == resnet_count(config)

@@ -15,6 +15,8 @@ class BCModelConfig:
       image_size: side of the square wrist images, pixels.
       encoder_width: channels of the ResNet stem (64 for ResNet-18); stage k has encoder_width * 2**k.
       stage_sizes: BasicBlocks per ResNet stage ((2, 2, 2, 2) is ResNet-18).
+      stem_patch: 0 for ResNet's stem (7x7 / 2 convolution and 3x3 / 2 max-pool); p > 0 for one p x p
+        convolution of stride p, no pool (ConvNeXt's "patchify" stem; `ResNetEncoder`).
       image_pool: the ResNet's readout, "mean" (global average pool, as torchvision) or "spatial_softmax".
       hidden: size of the image and tactile features and of the MLP hidden layers (paper: 256).
       tactile_dim: values in one AnySkin reading (5 magnetometers x 3 axes).
