@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--image-size", type=int, default=None,
                         help="wrist image side in pixels (default: the preset's); small for success-rate tables")
     parser.add_argument("--supersample", type=int, default=None,
-                        help="rays per pixel side, each pixel their mean (default: the preset's; EnvConfig.supersample)")
+                        help="rays per pixel side, each pixel their mean (EnvConfig.supersample; default: the "
+                             "preset's)")
     parser.add_argument("--dart-mm", type=float, default=0.0,
                         help="extra executed-action noise, mm per step on x, y, z (DART); the command is recorded")
     parser.add_argument("--keep-failures", action="store_true",

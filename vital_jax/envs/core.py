@@ -211,8 +211,8 @@ class VisuotactileEnv:
         # emission and per-light ambient terms are compiled in only when a material glows or a light has an
         # ambient colour: both are zero in these worlds, so dropping them changes no pixel.
         self.render_options = dict(
-            cam_res=[(size * config.supersample,) * 2 for size in sizes], use_textures=True, use_shadows=False, render_rgb=True,
-            render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
+            cam_res=[(size * config.supersample,) * 2 for size in sizes], use_textures=True, use_shadows=False,
+            render_rgb=True, render_depth=config.render_depth or config.third_person_size > 0, render_seg=True,
             cam_active=[m.camera(i).name in self._cameras for i in range(m.ncam)], enabled_geom_groups=[0, 1, 2],
             enable_emission=bool(np.any(m.mat_emission > 0)),
             enable_per_light_ambient=bool(np.any(m.light_ambient > 0)))
