@@ -71,11 +71,9 @@ def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None =
                background: str | None = None, supersample: int | None = None):
     """Returns (Batched env at the expert rate, the one-world expert policy, the number of steps per episode)."""
     from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry
-    config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ)
-    if image_size is not None:
-        config = dataclasses.replace(config, image_size=image_size)
-    if supersample is not None:
-        config = dataclasses.replace(config, supersample=supersample)
+    overrides = {"image_size": image_size, "supersample": supersample}
+    config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ,
+                                 **{name: value for name, value in overrides.items() if value is not None})
     env = registry.load(task, config, num_worlds, setting, background)
     return Batched(env), experts.make_expert(env), episode_steps(env)
 

@@ -137,13 +137,16 @@ class ResNetEncoder(nn.Module):
         leading = rgb.shape[:-3]
         x = rgb.reshape((-1,) + rgb.shape[-3:])
         x = (x - jnp.asarray(RGB_MEAN)) / jnp.asarray(RGB_STD)
-        if self.stem_patch:
-            p = self.stem_patch
+        p = self.stem_patch
+        if p and (p < 0 or x.shape[1] % p or x.shape[2] % p):
+            raise ValueError(f"ResNetEncoder: stem_patch {p} must be positive and divide the image's sides "
+                             f"{x.shape[1:3]} (no pixel left out)")
+        if p:
             x = nn.Conv(self.width, (p, p), p, padding="VALID", use_bias=False, name="stem_conv")(x)
-            x = nn.relu(group_norm(self.width, name="stem_norm")(x))
         else:
             x = nn.Conv(self.width, (7, 7), 2, padding=3, use_bias=False, name="stem_conv")(x)
-            x = nn.relu(group_norm(self.width, name="stem_norm")(x))
+        x = nn.relu(group_norm(self.width, name="stem_norm")(x))
+        if not p:
             x = stem_max_pool(x)
         for stage, blocks in enumerate(self.stage_sizes):
             for block in range(blocks):
