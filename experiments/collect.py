@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--supersample", type=int, default=None,
                         help="rays per pixel side, each pixel their mean (EnvConfig.supersample; default: the "
                              "preset's)")
+    parser.add_argument("--max-force-z", type=float, default=None,
+                        help="the hand's z force limit, N (EnvConfig.max_force_z; default: the preset's)")
     parser.add_argument("--dart-mm", type=float, default=0.0,
                         help="extra executed-action noise, mm per step on x, y, z (DART); the command is recorded")
     parser.add_argument("--keep-failures", action="store_true",
@@ -63,7 +65,7 @@ def main() -> None:
     num_worlds = min(args.worlds, args.episodes)
     env, act, num_steps = expert_env(args.task, args.preset, num_worlds, image_size=args.image_size,
                                      setting=args.setting, background=args.background,
-                                     supersample=args.supersample)
+                                     supersample=args.supersample, max_force_z=args.max_force_z)
     if args.dart_mm > 0:
         from vital_jax.envs import ActionNoise, Batched
         env = Batched(ActionNoise(env.env, args.dart_mm / 1000))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import mujoco
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -171,3 +172,55 @@ def test_supersampled_pixels_are_the_mean_of_their_rays():
     assert not np.array_equal(images[k]["wrist_rgb"], images[1]["wrist_rgb"][:, 1::k, 1::k])  # not point sampled
     with pytest.raises(ValueError, match="supersample"):
         registry.load("usb", dataclasses.replace(base, supersample=0), 1)
+
+
+def _press_on_rim(max_force_z: float):
+    """One usb world on MuJoCo C at 30 Hz: the plug held 2 mm off the hole's axis over the rim, then pushed
+    down at full speed for 1.5 s. Returns the summed world-z contact force on the plug at the end (N, from
+    MuJoCo's own contact solution, mj_contactForce, on the final state), the plug's weight (N) and the env."""
+    config = dataclasses.replace(env_preset("cpu"), impl="native", image_size=SIZE, control_hz=HZ,
+                                 max_force_z=max_force_z)
+    env = Batched(registry.load("usb", config, 1))
+    limit = jnp.asarray(spaces.step_limits(config.max_speed, config.max_yaw_speed, HZ), jnp.float32)
+
+    @jax.jit
+    def step(state, push):
+        p = jax.tree.map(lambda a: a[0], state.obs["privileged"])
+        off = spaces.heading_to_world(0.002, 0.0, p["goal_yaw"])
+        error = p["goal_pos"] + jnp.array([off[0], off[1], env.task.depth + 0.003]) - p["tool_pos"]
+        dx, dy = spaces.world_to_heading(error[0], error[1], p["ee_pose"][3])
+        dz = jnp.where(push, -limit[2], 0.5 * error[2])
+        action = jnp.clip(jnp.stack([0.5 * dx, 0.5 * dy, dz, p["goal_yaw"] - p["ee_pose"][3]]), -limit, limit)
+        return env.step(state, action[None])
+
+    state = jax.jit(env.reset)(jax.random.PRNGKey(3)[None])
+    for i in range(int(3.5 * HZ)):
+        state = step(state, i >= 2.0 * HZ)
+    m = env.env.mj_model
+    d = mujoco.MjData(m)
+    for name in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart"):
+        getattr(d, name)[:] = np.asarray(getattr(state.data, name))[0]
+    mujoco.mj_forward(m, d)
+    tool = m.body(env.env.task.tool_body).id
+    force, wrench = 0.0, np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        sign = {True: 1.0, False: -1.0}[m.geom_bodyid[c.geom2] == tool]  # the force on geom2's body
+        if tool not in (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]):
+            continue
+        mujoco.mj_contactForce(m, d, i, wrench)
+        force += sign * (c.frame.reshape(3, 3).T @ wrench[:3])[2]
+    return force, m.body_subtreemass[tool] * -m.opt.gravity[2], env
+
+
+def test_z_force_limit_caps_the_press_on_a_rim():
+    """EnvConfig.max_force_z: a tool pushed onto the rim at full speed and held there presses with the limit
+    plus its own weight (the hand is gravity-compensated: at rest the rim's vertical force balances the z
+    servo's and the plug's 8 g), where without it the servo presses through the skin's stop with kp x
+    max_lead = 30 kN/m x 1.2 mm = 36 N (hand.xml, EnvConfig.max_lead)."""
+    limited, weight, env = _press_on_rim(3.0)
+    assert abs(limited - (3.0 + weight)) < 0.1, (limited, weight)
+    unlimited, weight, _ = _press_on_rim(0.0)
+    assert abs(unlimited - (30000.0 * env.env.config.max_lead + weight)) < 0.5, (unlimited, weight)
+    with pytest.raises(ValueError, match="max_force_z"):
+        registry.load("usb", dataclasses.replace(env.env.config, max_force_z=-1.0), 1)

@@ -82,6 +82,12 @@ class EnvConfig:
         = 36 N, hand.xml's servo gain). The servo trails a moving setpoint by about 11.5 ms of its motion, so
         the lead also caps the hand's speed near max_lead / 11.5 ms (10 cm/s at 1.2 mm, above max_speed).
       max_yaw_lead: the same for the yaw, rad (kp 20 N m/rad x 0.12 rad = 2.4 N m).
+      max_force_z: the largest force the hand's z servo exerts, N, up or down (its actuator's force range);
+        0: none but the lead's 36 N. A force-limited z is how compliant and force-controlled arms insert
+        (the xArm's force mode with its wrist sensor), and it keeps a press inside what the skin measures:
+        the pad's shear joint reaches its stop at 2500 N/m x 2 mm = 5 N, past which a harder push reads
+        the same. Off in both presets (README "Physics": what a 3 N limit does to the experts and to cloned
+        policies).
       workspace_low, workspace_high: bounds of the target, world frame, metres.
       gripper_open, gripper_closed: finger joint targets, metres.
       success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
@@ -101,6 +107,7 @@ class EnvConfig:
     max_yaw_speed: float = 0.5
     max_lead: float = 0.0012
     max_yaw_lead: float = 0.12
+    max_force_z: float = 0.0
     workspace_low: tuple[float, float, float] = (-0.45, -0.45, 0.085)
     workspace_high: tuple[float, float, float] = (0.45, 0.45, 0.45)
     gripper_open: float = 0.03
@@ -163,6 +170,12 @@ class VisuotactileEnv:
         self.config, self.num_worlds = config, num_worlds
         self.mj_model = build_model(self.task.world)
         m = self.mj_model
+        if config.max_force_z:
+            if not (np.isfinite(config.max_force_z) and config.max_force_z > 0):
+                raise ValueError(f"EnvConfig.max_force_z must be a force > 0 N (or 0: unlimited), got {config.max_force_z!r}")
+            z = m.actuator("hand/hand_z").id
+            m.actuator_forcelimited[z] = 1
+            m.actuator_forcerange[z] = (-config.max_force_z, config.max_force_z)
         self.substeps = int(round(1.0 / (config.control_hz * m.opt.timestep)))
         if abs(self.substeps * m.opt.timestep * config.control_hz - 1.0) > 1e-3:
             raise ValueError(f"control_hz={config.control_hz} is not a whole number of {m.opt.timestep:.5f} s steps")
