@@ -221,6 +221,9 @@ def test_z_force_limit_caps_the_press_on_a_rim():
     limited, weight, env = _press_on_rim(3.0)
     assert abs(limited - (3.0 + weight)) < 0.1, (limited, weight)
     unlimited, weight, _ = _press_on_rim(0.0)
-    assert abs(unlimited - (30000.0 * env.env.config.max_lead + weight)) < 0.5, (unlimited, weight)
+    m = env.env.mj_model
+    kp = m.actuator_gainprm[m.actuator("hand/hand_z").id, 0]
+    assert kp == 30000.0
+    assert abs(unlimited - (kp * env.env.config.max_lead + weight)) < 0.5, (unlimited, weight)
     with pytest.raises(ValueError, match="max_force_z"):
         registry.load("usb", dataclasses.replace(env.env.config, max_force_z=-1.0), 1)
