@@ -19,11 +19,10 @@ episodes of the strongest tactile channel's peak (µT).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 from pathlib import Path
 
-from common import EXPERT_HZ, setup_logging
+from common import expert_env, setup_logging
 
 import numpy as np
 
@@ -57,20 +56,17 @@ def main() -> None:
         parser.error("--worlds must be >= 1, --push-mm > 0 and every force >= 0")
     import jax
     from vital_jax.data import write_json
-    from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry
+    from vital_jax.envs import experts
     from vital_jax.envs.rollout import jit_rollout
 
     log = setup_logging()
     records = []
     for task in args.tasks:
         for force in args.forces:
-            config = dataclasses.replace(env_preset("cpu"), control_hz=EXPERT_HZ, image_size=16, max_force_z=force)
-            env = registry.load(task, config, args.worlds)
-            act = experts.make_expert(env)
+            env, act, num_steps = expert_env(task, "cpu", args.worlds, image_size=16, max_force_z=force)
             for form, policy in (("regulated", act), ("unregulated", unregulated(act, args.push_mm / 1000))):
                 start = time.time()
-                out = jit_rollout(Batched(env), policy, experts.init, jax.random.PRNGKey(args.seed), episode_steps(env),
-                                  keep=("tactile",))
+                out = jit_rollout(env, policy, experts.init, jax.random.PRNGKey(args.seed), num_steps, keep=("tactile",))
                 success = np.asarray(out["success"]).any(axis=0)
                 peak = np.abs(np.asarray(out["tactile"])).max(axis=(0, 2))
                 records.append({"task": task, "max_force_z": force, "form": form, "episodes": args.worlds,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import mujoco
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
@@ -205,9 +205,9 @@ def _press_on_rim(max_force_z: float):
     force, wrench = 0.0, np.zeros(6)
     for i in range(d.ncon):
         c = d.contact[i]
-        sign = {True: 1.0, False: -1.0}[m.geom_bodyid[c.geom2] == tool]  # the force on geom2's body
         if tool not in (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]):
             continue
+        sign = 1.0 if m.geom_bodyid[c.geom2] == tool else -1.0  # the contact's force acts on geom2's body
         mujoco.mj_contactForce(m, d, i, wrench)
         force += sign * (c.frame.reshape(3, 3).T @ wrench[:3])[2]
     return force, m.body_subtreemass[tool] * -m.opt.gravity[2], env

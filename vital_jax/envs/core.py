@@ -172,7 +172,8 @@ class VisuotactileEnv:
         m = self.mj_model
         if config.max_force_z:
             if not (np.isfinite(config.max_force_z) and config.max_force_z > 0):
-                raise ValueError(f"EnvConfig.max_force_z must be a force > 0 N (or 0: unlimited), got {config.max_force_z!r}")
+                raise ValueError(f"EnvConfig.max_force_z must be a force > 0 N (or 0: unlimited), "
+                                 f"got {config.max_force_z!r}")
             z = m.actuator("hand/hand_z").id
             m.actuator_forcelimited[z] = 1
             m.actuator_forcerange[z] = (-config.max_force_z, config.max_force_z)
