@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "preset's)")
     parser.add_argument("--max-force-z", type=float, default=None,
                         help="the hand's z force limit, N (EnvConfig.max_force_z; default: the preset's)")
+    parser.add_argument("--wrist-crop", type=float, nargs=2, default=None, metavar=("SIDE", "DOWN"),
+                        help="the square of the wrist camera's frame its images show (EnvConfig.wrist_crop; "
+                             "default: the preset's whole frame)")
     parser.add_argument("--dart-mm", type=float, default=0.0,
                         help="extra executed-action noise, mm per step on x, y, z (DART); the command is recorded")
     parser.add_argument("--keep-failures", action="store_true",
@@ -65,7 +68,8 @@ def main() -> None:
     num_worlds = min(args.worlds, args.episodes)
     env, act, num_steps = expert_env(args.task, args.preset, num_worlds, image_size=args.image_size,
                                      setting=args.setting, background=args.background,
-                                     supersample=args.supersample, max_force_z=args.max_force_z)
+                                     supersample=args.supersample, max_force_z=args.max_force_z,
+                                     wrist_crop=None if args.wrist_crop is None else tuple(args.wrist_crop))
     if args.dart_mm > 0:
         from vital_jax.envs import ActionNoise, Batched
         env = Batched(ActionNoise(env.env, args.dart_mm / 1000))

@@ -68,10 +68,12 @@ def setup_logging() -> logging.Logger:
 
 
 def expert_env(task: str, preset: str, num_worlds: int, image_size: int | None = None, setting: str = "in_domain",
-               background: str | None = None, supersample: int | None = None, max_force_z: float | None = None):
+               background: str | None = None, supersample: int | None = None, max_force_z: float | None = None,
+               wrist_crop: tuple[float, float] | None = None):
     """Returns (Batched env at the expert rate, the one-world expert policy, the number of steps per episode)."""
     from vital_jax.envs import Batched, env_preset, episode_steps, experts, registry
-    overrides = {"image_size": image_size, "supersample": supersample, "max_force_z": max_force_z}
+    overrides = {"image_size": image_size, "supersample": supersample, "max_force_z": max_force_z,
+                 "wrist_crop": wrist_crop}
     config = dataclasses.replace(env_preset(preset), control_hz=EXPERT_HZ,
                                  **{name: value for name, value in overrides.items() if value is not None})
     env = registry.load(task, config, num_worlds, setting, background)

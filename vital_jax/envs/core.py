@@ -88,6 +88,15 @@ class EnvConfig:
         the pad's shear joint reaches its stop at 2500 N/m x 2 mm = 5 N, past which a harder push reads
         the same. Off in both presets (README "Physics": what a 3 N limit does to the experts and to cloned
         policies).
+      wrist_crop: (side, down): the part of the wrist camera's frame its image shows, a square `side` times
+        the frame's side, centred `down` times the frame's side below the frame's centre; (1, 0) is the whole
+        frame. The camera's rays go only through that square (MuJoCo's sensor-size and principal-point
+        intrinsics), so a crop costs what the whole frame does at `image_size` and packs its pixels more
+        densely where the target is: in the 84-degree wrist frame the tool tip and the hole take its lower
+        middle (rows 0.36-0.83, columns 0.36-0.64 of the frame over the usb demonstrations; (0.5, 0.125) keeps
+        rows 0.375-0.875 and columns 0.25-0.75), and the upper
+        third is fingers and backdrop. On the robot the bridge crops the same square of its camera's frame
+        (`vital_jax.images.crop_fraction`). Off in both presets (README "Physics": what a crop does).
       workspace_low, workspace_high: bounds of the target, world frame, metres.
       gripper_open, gripper_closed: finger joint targets, metres.
       success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
@@ -108,6 +117,7 @@ class EnvConfig:
     max_lead: float = 0.0012
     max_yaw_lead: float = 0.12
     max_force_z: float = 0.0
+    wrist_crop: tuple[float, float] = (1.0, 0.0)
     workspace_low: tuple[float, float, float] = (-0.45, -0.45, 0.085)
     workspace_high: tuple[float, float, float] = (0.45, 0.45, 0.45)
     gripper_open: float = 0.03
@@ -129,6 +139,22 @@ def env_preset(name: str) -> EnvConfig:
     if name == "paper":
         return EnvConfig(image_size=128)
     raise ValueError(f"unknown env preset {name!r}; known: cpu, paper")
+
+
+def _crop_camera(m: mujoco.MjModel, camera: str, crop) -> None:
+    """Points `camera`'s rays through the square `crop` = (side, down) of its frame (`EnvConfig.wrist_crop`).
+
+    At unit focal length the frame spans 2 tan(fovy / 2) on a side. The crop is a sensor `side` times that,
+    its centre shifted `down` times that below the optical axis: in MuJoCo's intrinsics (MuJoCo C and Warp
+    alike) a principal-point offset cy > 0 moves the view down."""
+    side, down = (float(value) for value in crop)
+    if not (0.0 < side <= 1.0 and abs(down) + 0.5 * side <= 0.5 + 1e-9):
+        raise ValueError(f"EnvConfig.wrist_crop must be (side, down) with 0 < side <= 1 and the square inside the "
+                         f"frame (|down| + side / 2 <= 1 / 2), got {tuple(crop)!r}")
+    cam = m.camera(camera).id
+    full = 2.0 * np.tan(0.5 * np.deg2rad(m.cam_fovy[cam]))
+    m.cam_sensorsize[cam] = (side * full, side * full)
+    m.cam_intrinsic[cam] = (1.0, 1.0, 0.0, down * full)
 
 
 def move_target(target, measured, delta, lead, low, high, xp):
@@ -177,6 +203,8 @@ class VisuotactileEnv:
             z = m.actuator("hand/hand_z").id
             m.actuator_forcelimited[z] = 1
             m.actuator_forcerange[z] = (-config.max_force_z, config.max_force_z)
+        if tuple(config.wrist_crop) != (1.0, 0.0):
+            _crop_camera(m, "hand/wrist", config.wrist_crop)
         self.substeps = int(round(1.0 / (config.control_hz * m.opt.timestep)))
         if abs(self.substeps * m.opt.timestep * config.control_hz - 1.0) > 1e-3:
             raise ValueError(f"control_hz={config.control_hz} is not a whole number of {m.opt.timestep:.5f} s steps")
@@ -255,8 +283,12 @@ class VisuotactileEnv:
         """Pinhole intrinsics of a rendered camera in pixels: fx, fy, cx, cy, width, height (square pixels;
         the principal point at the image centre, pixel (0, 0)'s centre at (0.5, 0.5))."""
         size = self._cameras[camera][1]
-        fovy = np.deg2rad(self.mj_model.cam_fovy[self.mj_model.camera(camera).id])
-        focal = 0.5 * size / np.tan(0.5 * fovy)
+        m, cam = self.mj_model, self.mj_model.camera(camera).id
+        if m.cam_sensorsize[cam][1] > 0:  # a cropped camera (`_crop_camera`): focal length and principal point
+            (width, height), (fx, fy, cx, cy) = (map(float, m.cam_sensorsize[cam]), map(float, m.cam_intrinsic[cam]))
+            return {"fx": size * fx / width, "fy": size * fy / height, "cx": size * (0.5 - cx / width),
+                    "cy": size * (0.5 - cy / height), "width": size, "height": size}
+        focal = 0.5 * size / np.tan(0.5 * np.deg2rad(m.cam_fovy[cam]))
         return {"fx": focal, "fy": focal, "cx": 0.5 * size, "cy": 0.5 * size, "width": size, "height": size}
 
     def third_person_calibration(self) -> dict:
