@@ -35,7 +35,7 @@ from vital_jax.deploy import (BadObservation, ExportError, NotCalibrated, Policy
 from vital_jax.deploy.aot import export_act
 from vital_jax.deploy.export import ResidualPart, export_policy, export_run
 from vital_jax.deploy.fakes import AnySkinDevice, FakeArm, FakeCamera, FakeClock
-from vital_jax.deploy.format import FORMAT_VERSION, flatten_params
+from vital_jax.deploy.format import FORMAT_VERSION, flatten_params, read_policy_json
 from vital_jax.deploy.onnx_act import export_onnx_act
 from vital_jax.deploy.hardware import AdapterTimeout, AnySkin, OpenCVCamera, XArm
 from vital_jax.deploy.loop import LoopConfig, Terminated, read_log, run_episode
@@ -130,6 +130,34 @@ def test_act_equals_the_simulator_evaluation_actor(policy, episode):
         big = np.repeat(np.repeat(frame, 2, axis=0), 2, axis=1)
         pad = rng.integers(0, 256, (2 * SIZE, 5, 3), dtype=np.uint8)
         np.testing.assert_array_equal(policy.act(np.concatenate([pad, big, pad], axis=1), delta + BASELINE), expected)
+
+
+def test_a_cropped_policy_acts_on_the_square_of_the_frame_it_was_trained_on(run, episode, tmp_path):
+    """An export whose policy saw `EnvConfig.wrist_crop` = (0.5, 0.125) (its policy.json's crop) acts on a
+    camera frame as the uncropped export acts on that frame's square of half the side, an eighth of it below
+    the centre: here each training frame 2x upscaled into rows 1.5-3.5 and columns 1-3 (in SIZE units) of a
+    4 SIZE square of noise, with 5 more noise columns on each side. An export that says nothing has the whole
+    frame; a crop outside the frame is refused at load, naming the field."""
+    assert read_policy_json(run.export)["observation"]["wrist_rgb"]["crop"] == [1.0, 0.0]
+    cropped = tmp_path / "cropped"
+    shutil.copytree(run.export, cropped)
+    spec = read_policy_json(cropped)
+    spec["observation"]["wrist_rgb"]["crop"] = [0.5, 0.125]
+    (cropped / "policy.json").write_text(json.dumps(spec))
+    policy = Policy.load(cropped)
+    expected = np.clip(episode.actions, policy.action_low, policy.action_high)
+    rng = np.random.default_rng(1)
+    calibrate(policy)
+    for frame, delta, want in zip(episode.frames, episode.deltas, expected):
+        canvas = rng.integers(0, 256, (4 * SIZE, 4 * SIZE + 10, 3), dtype=np.uint8)
+        canvas[SIZE * 3 // 2: SIZE * 7 // 2, 5 + SIZE: 5 + 3 * SIZE] = np.repeat(np.repeat(frame, 2, 0), 2, 1)
+        np.testing.assert_allclose(policy.act(canvas, delta + BASELINE), want, atol=1e-5)
+    with pytest.raises(BadObservation, match="smaller"):  # the crop must still hold the training size
+        policy.act(np.zeros((2 * SIZE - 1, 2 * SIZE - 1, 3), np.uint8), BASELINE)
+    spec["observation"]["wrist_rgb"]["crop"] = [0.5, 0.4]
+    (cropped / "policy.json").write_text(json.dumps(spec))
+    with pytest.raises(ExportError, match="crop"):
+        Policy.load(cropped)
 
 
 def test_the_onnx_normalisation_equations_equal_flax():

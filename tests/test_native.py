@@ -174,6 +174,33 @@ def test_supersampled_pixels_are_the_mean_of_their_rays():
         registry.load("usb", dataclasses.replace(base, supersample=0), 1)
 
 
+def test_wrist_crop_sees_the_square_of_the_frame_it_names():
+    """EnvConfig.wrist_crop = (0.5, 0.125) at 16 px: the same pixels as rows 12-27 and columns 8-23 of the whole
+    frame rendered at 32 px (half the side, centred an eighth of it below the frame's centre): RGB and
+    segmentation equal, depth to float32 rounding (the crop's rays come from the focal length and principal
+    point, the frame's from the field of view); its intrinsics are the whole frame's shifted by that corner. The third-person camera is not cropped; a square outside the frame is refused."""
+    worlds, crop = 2, (0.5, 0.125)
+    base = dataclasses.replace(env_preset("cpu"), impl="native", render_depth=True, third_person_size=SIZE)
+    cropped = registry.load("usb", dataclasses.replace(base, image_size=SIZE, wrist_crop=crop), worlds,
+                            setting="scene")
+    whole = registry.load("usb", dataclasses.replace(base, image_size=2 * SIZE), worlds, setting="scene")
+    data = jax.jit(jax.vmap(whole.reset))(jax.random.split(jax.random.PRNGKey(5), worlds)).data
+    got, want = jax.device_get(cropped.render(data)), jax.device_get(whole.render(data))
+    rows, cols = slice(12, 28), slice(8, 24)
+    for kind in ("rgb", "seg", "depth"):
+        np.testing.assert_array_equal(got[f"third_{kind}"], want[f"third_{kind}"], err_msg=kind)
+    for kind in ("rgb", "seg"):
+        np.testing.assert_array_equal(got[f"wrist_{kind}"], want[f"wrist_{kind}"][:, rows, cols], err_msg=kind)
+    np.testing.assert_allclose(got["wrist_depth"], want["wrist_depth"][:, rows, cols], rtol=1e-5)
+    assert len(np.unique(got["wrist_seg"])) >= 3  # the tool and the target are in the square
+    full = whole.intrinsics()
+    np.testing.assert_allclose([cropped.intrinsics()[k] for k in ("fx", "fy", "cx", "cy", "width")],
+                               [full["fx"], full["fy"], full["cx"] - cols.start, full["cy"] - rows.start, SIZE])
+    for bad in ((0.0, 0.0), (0.5, 0.3), (1.2, 0.0)):
+        with pytest.raises(ValueError, match="wrist_crop"):
+            registry.load("usb", dataclasses.replace(base, wrist_crop=bad), 1)
+
+
 def _press_on_rim(max_force_z: float):
     """One usb world on MuJoCo C at 30 Hz: the plug held 2 mm off the hole's axis over the rim, then pushed
     down at full speed for 1.5 s. Returns the summed world-z contact force on the plug at the end (N, from

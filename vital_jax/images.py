@@ -14,10 +14,29 @@ def resize(frames: np.ndarray, size: int, interpolation: int) -> np.ndarray:
     return np.stack([cv2.resize(f, (size, size), interpolation=interpolation) for f in frames])
 
 
-def square_resize(frames: np.ndarray, size: int, interpolation: int) -> np.ndarray:
-    """(T, H, W[, C]) frames centre-cropped to (T, S, S[, C]), S = min(H, W), then resized to `size` px."""
+def square_resize(frames: np.ndarray, size: int, interpolation: int, crop=(1.0, 0.0)) -> np.ndarray:
+    """(T, H, W[, C]) frames centre-cropped to (T, S, S[, C]), S = min(H, W), then resized to `size` px.
+
+    `crop` = (side, down) keeps, of that square, the square `side` times its side centred `down` times its side
+    below its centre (what the simulator's `EnvConfig.wrist_crop` shows), before the resize; (1, 0): all of it.
+    """
     height, width = frames.shape[1:3]
-    side = min(height, width)
-    top, left = (height - side) // 2, (width - side) // 2
-    frames = frames[:, top: top + side, left: left + side]
-    return frames if side == size else resize(frames, size, interpolation)
+    square = min(height, width)
+    top, left = (height - square) // 2, (width - square) // 2
+    side, down = crop_fraction(crop)
+    if (side, down) != (1.0, 0.0):
+        kept = int(round(side * square))
+        top += int(round((0.5 + down - 0.5 * side) * square))
+        left += int(round(0.5 * (1.0 - side) * square))
+        square = kept
+    frames = frames[:, top: top + square, left: left + square]
+    return frames if square == size else resize(frames, size, interpolation)
+
+
+def crop_fraction(crop) -> tuple[float, float]:
+    """(side, down) as floats, or ValueError unless 0 < side <= 1 and the square lies inside the frame."""
+    side, down = (float(value) for value in crop)
+    if not (0.0 < side <= 1.0 and abs(down) + 0.5 * side <= 0.5 + 1e-9):
+        raise ValueError(f"wrist_crop must be (side, down) with 0 < side <= 1 and the square inside the frame "
+                         f"(|down| + side / 2 <= 1 / 2), got {tuple(crop)!r}")
+    return side, down

@@ -22,6 +22,7 @@ from vital_jax.deploy.aot import ACT_FILE, export_act, observation_example
 from vital_jax.deploy.format import (BASE_PARAMS, FORMAT_VERSION, POLICY_JSON, RESIDUAL_PARAMS, ExportError,
                                      save_params)
 from vital_jax.deploy.onnx_act import ONNX_FILE, OPSET, export_onnx_act
+from vital_jax.images import crop_fraction
 from vital_jax.policy.ensemble import DEFAULT_M
 from vital_jax.policy.load import load_policy, make_actor
 
@@ -60,8 +61,8 @@ def action_spec(metadata: dict) -> dict:
 
 
 def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normaliser, actions: dict, task: str,
-                  residual: ResidualPart | None = None, source: dict | None = None, onnx: bool | None = None
-                  ) -> Path:
+                  residual: ResidualPart | None = None, source: dict | None = None, onnx: bool | None = None,
+                  wrist_crop=(1.0, 0.0)) -> Path:
     """Writes a policy directory; returns the path of its policy.json.
 
     Args:
@@ -71,6 +72,8 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
       actions: `action_spec(...)` of the training data; its length must be the model's action_dim.
       residual: the residual part, if the policy has one.
       source: provenance, e.g. {"run": ..., "checkpoint_step": ...}.
+      wrist_crop: the square of the camera's frame the policy was trained on (the run's `EnvConfig.wrist_crop`),
+        which the bridge crops before it resizes.
       onnx: also write the actor as an ONNX graph (act.onnx, `vital_jax.deploy.onnx_act`); None: when the
         `onnx` package is installed (the `onnx` extra), logging that it is not.
     """
@@ -93,8 +96,10 @@ def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normal
         "bc": config_io.to_dict(config),
         "observation": {
             "wrist_rgb": {"shape": [c.image_size, c.image_size, 3], "dtype": "uint8", "channels": "RGB",
-                          "preprocess": "any H x W: centre-cropped to a square, then resized to the shape with "
-                                        "cv2.INTER_AREA (vital_jax.images.square_resize)"},
+                          "crop": list(crop_fraction(wrist_crop)),
+                          "preprocess": "any H x W: centre-cropped to a square, of which the square `crop` = "
+                                        "(side, down) is kept, then resized to the shape with cv2.INTER_AREA "
+                                        "(vital_jax.images.square_resize)"},
             "tactile": {"dim": c.tactile_dim, "units": "uT", "used_by_policy": c.use_tactile,
                         "input": "raw AnySkin readings [Bx, By, Bz] x 5 chips",
                         "baseline": "per-axis median of the first readings after reset, subtracted",
@@ -153,4 +158,5 @@ def export_run(run_dir: Path, out_dir: Path, onnx: bool | None = None) -> Path:
                                      np.asarray(frozen.offset_scale))
     return export_policy(out_dir, policy.bc_config, policy.bc_params, jax.device_get(policy.normaliser),
                          action_spec(policy.dataset), policy.task, residual_part,
-                         source={"run": str(policy.run_dir), "checkpoint_step": policy.checkpoint_step}, onnx=onnx)
+                         source={"run": str(policy.run_dir), "checkpoint_step": policy.checkpoint_step}, onnx=onnx,
+                         wrist_crop=policy.env.get("wrist_crop", (1.0, 0.0)))

@@ -16,7 +16,8 @@ What the bridge does at each `act`, in this order, before anything reaches the n
   2. subtracts the tactile baseline and stops on contact above `SafetyConfig.max_tactile_magnitude`, and
      updates the touch memory (`vital_jax.spaces.touch_memory_update`) from the reading and the action it
      returned last, as the simulator does from the executed action;
-  3. centre-crops the image to a square and resizes it to the training size with cv2.INTER_AREA — what the
+  3. centre-crops the image to a square (and, for a policy trained on `EnvConfig.wrist_crop`, to that square
+     of it) and resizes it to the training size with cv2.INTER_AREA — what the
      dataset pipeline does to real recordings (`vital_jax.images.square_resize`) and what
      `load_dataset` does to simulator frames (square already) when the model's size differs;
   4. runs the one compiled step of the simulator evaluation's actor (`vital_jax.policy.load.make_actor`:
@@ -55,7 +56,7 @@ from vital_jax.deploy.names import RUNTIMES
 from vital_jax.deploy.onnx_act import INTRA_OP_THREADS, load_onnx_act
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
-from vital_jax.images import square_resize
+from vital_jax.images import crop_fraction, square_resize
 from vital_jax.policy.load import make_actor
 
 # How `act` runs the network. "jit" needs no artefact: it traces the actor at load.
@@ -89,6 +90,10 @@ class Policy:
         self.action_low = np.asarray(spec["action"]["low"], np.float32)
         self.action_high = np.asarray(spec["action"]["high"], np.float32)
         self.baseline_readings = int(spec["observation"]["tactile"]["baseline_readings"])
+        try:  # exports from before the crop show the whole frame
+            self.wrist_crop = crop_fraction(spec["observation"]["wrist_rgb"].get("crop", (1.0, 0.0)))
+        except (TypeError, ValueError) as error:
+            raise ExportError(f"{directory}: observation.wrist_rgb.crop: {error}") from None
         # An RL export is the final ViTaL (or RLPD) policy: base + residual, as the simulator evaluates it.
         rl_config = (config_io.from_dict(residual.RLConfig, spec["residual"]["config"]) if "residual" in spec
                      else None)
@@ -219,7 +224,7 @@ class Policy:
         Raises:
           UnsafeInput (BadObservation, StaleSensor, NotCalibrated, SafetyStop): no action is returned.
         """
-        image = check_image(image, self.image_size)
+        image = check_image(image, int(np.ceil(self.image_size / self.wrist_crop[0])))
         self._image_repeats.update(image)
         if tactile is None:
             if self.config.model.use_tactile:
@@ -235,7 +240,7 @@ class Policy:
             if magnitude > self.safety.max_tactile_magnitude:
                 raise SafetyStop(f"tactile magnitude {magnitude:.1f} µT exceeds the limit "
                                  f"{self.safety.max_tactile_magnitude:g} µT")
-        wrist_rgb = square_resize(image[None], self.image_size, cv2.INTER_AREA)[0]
+        wrist_rgb = square_resize(image[None], self.image_size, cv2.INTER_AREA, self.wrist_crop)[0]
         touch = spaces.touch_memory_update(self._touch, delta, self._last_action).astype(np.float32)
         action, ensemble = self._step({"wrist_rgb": wrist_rgb, "tactile": delta, "touch": touch}, self._ensemble)
         action = np.asarray(action)

@@ -30,6 +30,7 @@ from mujoco.mjx.warp import render_context as mjx_render_context
 import warp as wp
 
 from vital_jax import parallel, spaces
+from vital_jax.images import crop_fraction
 from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
@@ -96,7 +97,7 @@ class EnvConfig:
         middle (rows 0.36-0.83, columns 0.36-0.64 of the frame over the usb demonstrations; (0.5, 0.125) keeps
         rows 0.375-0.875 and columns 0.25-0.75), and the upper
         third is fingers and backdrop. On the robot the bridge crops the same square of its camera's frame
-        (`vital_jax.images.crop_fraction`). Off in both presets (README "Physics": what a crop does).
+        (`vital_jax.images.square_resize`). Off in both presets (README "Physics": what a crop does).
       workspace_low, workspace_high: bounds of the target, world frame, metres.
       gripper_open, gripper_closed: finger joint targets, metres.
       success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
@@ -147,10 +148,7 @@ def _crop_camera(m: mujoco.MjModel, camera: str, crop) -> None:
     At unit focal length the frame spans 2 tan(fovy / 2) on a side. The crop is a sensor `side` times that,
     its centre shifted `down` times that below the optical axis: in MuJoCo's intrinsics (MuJoCo C and Warp
     alike) a principal-point offset cy > 0 moves the view down."""
-    side, down = (float(value) for value in crop)
-    if not (0.0 < side <= 1.0 and abs(down) + 0.5 * side <= 0.5 + 1e-9):
-        raise ValueError(f"EnvConfig.wrist_crop must be (side, down) with 0 < side <= 1 and the square inside the "
-                         f"frame (|down| + side / 2 <= 1 / 2), got {tuple(crop)!r}")
+    side, down = crop_fraction(crop)  # ValueError naming wrist_crop
     cam = m.camera(camera).id
     full = 2.0 * np.tan(0.5 * np.deg2rad(m.cam_fovy[cam]))
     m.cam_sensorsize[cam] = (side * full, side * full)
