@@ -99,7 +99,9 @@ def test_help_lists_every_field_set_accepts_with_its_type_and_value():
 
 def test_loss_counts_only_the_real_steps_of_each_chunk(data_dir):
     """Chunks that run past their episode's end are padded; the loss is the mean over the real steps only,
-    recomputed here from the network's own prediction, and padding targets do not move it."""
+    recomputed here from the network's own prediction, and padding targets do not move it. With
+    `contact_weight` = 3 it is the mean weighted 3 on the samples whose touch memory has felt contact and 1 on
+    the others (numpy, from the same prediction)."""
     config = tiny("vital_bc")
     data = load_dataset(data_dir, chunk=config.model.chunk, image_size=config.model.image_size)
     batch = sample_batch(jax.random.PRNGKey(0), jax.device_put(data.arrays), 32)
@@ -111,17 +113,24 @@ def test_loss_counts_only_the_real_steps_of_each_chunk(data_dir):
     target = state.normaliser.actions(batch["actions"])
     key = jax.random.PRNGKey(5)
     scrambled = np.where(valid[..., None], np.asarray(target), 1e3)
+    felt = {**batch, "touch": batch["touch"].at[::3, :, 0].set(1.0)}  # the synthetic episodes never touch
 
     @jax.jit  # one compiled program: op by op, the network's apply alone took half a minute
     def losses_and_prediction(params):
         loss = functools.partial(bc.loss_fn, config, params, inputs)
         predicted = bc.BCPolicy(config.model).apply(params, **inputs, deterministic=False, rngs={"dropout": key})
-        return loss(target, batch["chunk_valid"], key), loss(scrambled, batch["chunk_valid"], key), predicted
+        weighted = loss(target, bc.sample_weights(dataclasses.replace(config, contact_weight=3.0), felt), key)
+        return (loss(target, batch["chunk_valid"], key), loss(scrambled, batch["chunk_valid"], key), weighted,
+                predicted)
 
-    loss, scrambled_loss, predicted = jax.device_get(losses_and_prediction(state.params))
-    error = np.square(predicted[:, -1] - np.asarray(target))[valid]
-    assert float(loss) == pytest.approx(float(error.mean()), rel=1e-5)
+    loss, scrambled_loss, weighted_loss, predicted = jax.device_get(losses_and_prediction(state.params))
+    squared = np.square(predicted[:, -1] - np.asarray(target)).mean(-1)
+    assert float(loss) == pytest.approx(float(squared[valid].mean()), rel=1e-5)
     assert float(scrambled_loss) == pytest.approx(float(loss), rel=1e-6)  # padding targets do not count
+    touched = np.asarray(felt["touch"])[:, -1, 0]
+    weights = valid * np.where(touched > 0, 3.0, 1.0)[:, None]
+    assert float(weighted_loss) == pytest.approx(float((weights * squared).sum() / weights.sum()), rel=1e-5)
+    np.testing.assert_array_equal(bc.sample_weights(config, batch), valid)  # the default weighs all alike
 
 
 def test_tactile_noise_augmentation_adds_fresh_noise_of_its_std_to_training_inputs_only(data_dir):

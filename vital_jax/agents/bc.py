@@ -97,14 +97,22 @@ def model_inputs(config: BCConfig, normaliser: Normaliser, wrist_rgb: jax.Array,
     return inputs
 
 
-def loss_fn(config: BCConfig, params, inputs: dict, target: jax.Array, valid: jax.Array,
+def loss_fn(config: BCConfig, params, inputs: dict, target: jax.Array, weights: jax.Array,
             dropout_rng: jax.Array) -> jax.Array:
-    """MSE of the last history step's chunk against `target` (B, chunk, A), normalised units, over the chunk
-    steps that `valid` (B, chunk) marks real: the steps of a chunk that runs past its episode's end are padding
-    (`vital_jax.data.loader`), not demonstrated actions, and do not count (as in the original ViTaL code)."""
+    """Weighted MSE of the last history step's chunk against `target` (B, chunk, A), normalised units.
+    `weights` (B, chunk) is 0 on the steps of a chunk that runs past its episode's end — padding
+    (`vital_jax.data.loader`), not demonstrated actions, which do not count (as in the original ViTaL code) —
+    and otherwise the sample's weight (`sample_weights`); a boolean `chunk_valid` weighs all real steps alike."""
     chunks = BCPolicy(config.model).apply(params, **inputs, deterministic=False, rngs={"dropout": dropout_rng})
-    weights = valid.astype(target.dtype)[..., None]
+    weights = weights.astype(target.dtype)[..., None]
     return jnp.sum(weights * jnp.square(chunks[:, -1] - target)) / (jnp.sum(weights) * target.shape[-1])
+
+
+def sample_weights(config: BCConfig, batch: dict) -> jax.Array:
+    """(B, chunk) loss weights of a raw batch: its `chunk_valid`, times `config.contact_weight` where the
+    sample's (last) observation has felt contact (the touch memory's flag)."""
+    touched = batch["touch"][:, -1, 0]
+    return batch["chunk_valid"] * (1.0 + (config.contact_weight - 1.0) * touched)[:, None]
 
 
 def _update(config: BCConfig, state: BCState, batch: dict) -> tuple[BCState, dict]:
@@ -114,7 +122,7 @@ def _update(config: BCConfig, state: BCState, batch: dict) -> tuple[BCState, dic
                           batch["relevance"], k_augment)
     target = state.normaliser.actions(batch["actions"])
     loss, grads = jax.value_and_grad(functools.partial(loss_fn, config))(state.params, inputs, target,
-                                                                        batch["chunk_valid"], k_dropout)
+                                                                        sample_weights(config, batch), k_dropout)
     updates, opt_state = _optimizer(config).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads)}

@@ -29,6 +29,10 @@ class BCConfig:
       ensemble: how the policy acts on its chunks: their temporal ensemble (the paper's appendix A1, ACT's
         m = 0.01), or False the newest chunk's first action. Training is the same either way; the BC actor,
         the residual RL's base and the export follow this field.
+      contact_weight: the loss weight of a sample whose observation has felt the target (the touch memory's
+        flag, `vital_jax.spaces.touch_memory_update`) relative to one that has not; 1 weighs every sample
+        alike, as the paper does. In the usb demonstrations 44 % of the 6 Hz steps are after the first touch:
+        the search by feel that the cloned policies fail at (README, "Why, as far as measured").
     """
 
     method: str = "vital_bc"
@@ -44,12 +48,13 @@ class BCConfig:
     eval_episodes: int = 20
     seed: int = 0
     ensemble: bool = True
+    contact_weight: float = 1.0
 
     def __post_init__(self):
         if self.method not in BC_METHODS:
             raise ValueError(f"method must be one of {BC_METHODS}, got {self.method!r}")
         check_fields(self, positive=("learning_rate", "batch_size", "iterations", "log_every", "checkpoint_every",
-                                     "eval_episodes"), non_negative=("eval_every",))
+                                     "eval_episodes", "contact_weight"), non_negative=("eval_every",))
         tactile = self.method in TACTILE_METHODS
         if self.model.use_tactile != tactile:
             raise ValueError(f"method {self.method!r} {'uses' if tactile else 'does not use'} "
