@@ -42,7 +42,8 @@ train: install
 	@$(MAKE) --no-print-directory $(RUN)/report.md
 
 $(RUN)/demos_30hz/metadata.json:
-	$(PY) experiments/collect.py --task $(TASK) --episodes $(EPISODES) --preset $(PRESET) --out $(RUN)/demos_30hz
+	$(PY) experiments/collect.py --task $(TASK) --episodes $(EPISODES) --preset $(PRESET) --out $(RUN)/demos_30hz \
+	    $(if $(strip $(WRIST_CROP)),--wrist-crop $(WRIST_CROP))
 
 $(RUN)/demos/metadata.json: $(RUN)/demos_30hz/metadata.json
 	$(PY) experiments/subsample.py --data $(RUN)/demos_30hz --hz 6 --out $(RUN)/demos
@@ -120,7 +121,7 @@ RESULTS ?=
 paper: install
 	$(PY) experiments/paper_tables.py --out runs/paper --preset $(PRESET) --tasks $(TASKS) --seeds $(SEEDS) \
 	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--rows $(METHODS)) \
-	    $(if $(strip $(RESULTS)),--results $(RESULTS))
+	    $(if $(strip $(RESULTS)),--results $(RESULTS)) $(if $(strip $(WRIST_CROP)),--wrist-crop $(WRIST_CROP))
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed

@@ -122,6 +122,19 @@ class Job:
         return ESTIMATE_S[self.kind] * max(1, sum(not p.exists() for p in self.outputs))
 
 
+def check_crop(metadata: Path, preset: str, wrist_crop) -> None:
+    """ValueError if the demonstrations at `metadata` (if any) were recorded with another wrist crop than the
+    sweep asks for (`wrist_crop`, or the preset's when None)."""
+    if not metadata.exists():
+        return
+    from vital_jax.envs.core import env_preset  # light enough here: only when demonstrations exist
+    want = tuple(env_preset(preset).wrist_crop if wrist_crop is None else map(float, wrist_crop))
+    have = tuple(json.loads(metadata.read_text()).get("env", {}).get("wrist_crop", (1.0, 0.0)))
+    if have != want:
+        raise ValueError(f"{metadata.parent}: demonstrations recorded with wrist_crop {have}, this sweep asks for "
+                         f"{want}; give the sweep another --out")
+
+
 def script(name: str, *args) -> tuple[str, ...]:
     return (sys.executable, str(HERE / f"{name}.py"), *map(str, args))
 
@@ -141,11 +154,13 @@ def online_path(results: Path, task: str, method: str, seed: int) -> Path:
     return results / task / "eval" / f"{method}_seed{seed}_online.json"
 
 
-def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=None, results: Path | None = None
-         ) -> list[Job]:
+def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=None, results: Path | None = None,
+         wrist_crop=None) -> list[Job]:
     """The jobs the chosen tables need, in an order that respects their dependencies; with `methods`, only the
     cells of those methods (and the BC runs their residuals start from). Runs go to `out`, the small results
-    (evaluations, online curves) to `results` (default: `out`).
+    (evaluations, online curves) to `results` (default: `out`). `wrist_crop` (side, down): the demonstrations'
+    `EnvConfig.wrist_crop` (None: the preset's), which every run trained on them and its evaluations inherit;
+    demonstrations already in `out` with another crop are refused (ValueError), not mixed in.
 
     A trainer is planned for the seeds whose run is not finished and still feeds a result that is missing: one
     of its evaluations, its online curve (RL), or an RL run that starts from it (BC); the demonstrations while
@@ -179,8 +194,11 @@ def plan(out: Path, tasks, seeds, tables, preset: str, episodes: int, methods=No
         train |= {b: to_train(b, lambda s, b=b: any(s in train[r] for r in rl_methods if RL_BASE[r] == b))
                   for b in bc_methods}
         demos = root / "demos"
+        check_crop(demos / "metadata.json", preset, wrist_crop)
+        crop = () if wrist_crop is None else ("--wrist-crop", *wrist_crop)
         jobs.append(Job(f"{task}: demonstrations", "demos", (
-            script("collect", "--task", task, "--episodes", 32, "--preset", preset, "--out", root / "demos_30hz"),
+            script("collect", "--task", task, "--episodes", 32, "--preset", preset, "--out", root / "demos_30hz",
+                   *crop),
             script("subsample", "--data", root / "demos_30hz", "--hz", 6, "--out", demos)),
             (demos / "metadata.json",) if any(train[b] for b in bc_methods) else ()))
         if any(reach == "learned" for _, reach in evals):
@@ -644,6 +662,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "trainer's --method) and the BC runs they start from; the tables read every row")
     parser.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per cell and seed")
+    parser.add_argument("--wrist-crop", type=float, nargs=2, default=None, metavar=("SIDE", "DOWN"),
+                        help="record the demonstrations with this EnvConfig.wrist_crop (default: the preset's)")
     parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
     parser.add_argument("--report", action="store_true",
                         help="write the tables, curves and results from the evaluations so far, run nothing")
@@ -665,7 +685,11 @@ def main() -> None:
     log = setup_logging()
     results = args.out if args.results is None else args.results
     keep_online(args.out, results, args.tasks, args.seeds)  # runs that finished before their curve was kept
-    jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.rows, results)
+    try:
+        jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.rows, results,
+                    args.wrist_crop)
+    except ValueError as error:
+        parser.error(str(error))
     if args.plan:
         for job in jobs:
             print(f"{'done' if job.done() else 'todo'}  {job.name}")

@@ -40,6 +40,16 @@ def test_the_plan_trains_what_the_tables_need_before_it_is_used(tmp_path):
         assert names.index(job.name) > names.index(f"usb: {method} seeds 0 1")
     assert all(o.parent == tmp_path / "usb" / "eval" for j in evals for o in j.outputs)
 
+    crop = paper_tables.plan(tmp_path / "crop", ["usb"], [0], [4], "cpu", 50, wrist_crop=(0.5, 0.125))[0]
+    assert arguments(crop.commands[0], "--wrist-crop") == ["0.5", "0.125"]
+    assert "--wrist-crop" not in jobs[0].commands[0]
+    metadata = tmp_path / "crop" / "usb" / "demos" / "metadata.json"
+    metadata.parent.mkdir(parents=True)
+    metadata.write_text(json.dumps({"env": {"wrist_crop": [1.0, 0.0]}}))  # demonstrations of the whole frame
+    with pytest.raises(ValueError, match="wrist_crop"):
+        paper_tables.plan(tmp_path / "crop", ["usb"], [0], [4], "cpu", 50, wrist_crop=(0.5, 0.125))
+    assert paper_tables.plan(tmp_path / "crop", ["usb"], [0], [4], "cpu", 50)[0].done()  # the preset's crop
+
     def baku_eval():
         job = next(j for j in paper_tables.plan(tmp_path, ["usb"], [0, 1], [4], "cpu", 50)
                    if j.name.startswith("usb: eval baku seeds"))
