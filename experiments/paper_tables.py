@@ -128,8 +128,9 @@ def check_crop(metadata: Path, preset: str, wrist_crop) -> None:
     if not metadata.exists():
         return
     from vital_jax.envs.core import env_preset  # light enough here: only when demonstrations exist
+    from vital_jax.images import WHOLE_FRAME
     want = tuple(env_preset(preset).wrist_crop if wrist_crop is None else map(float, wrist_crop))
-    have = tuple(json.loads(metadata.read_text()).get("env", {}).get("wrist_crop", (1.0, 0.0)))
+    have = tuple(json.loads(metadata.read_text()).get("env", {}).get("wrist_crop", WHOLE_FRAME))
     if have != want:
         raise ValueError(f"{metadata.parent}: demonstrations recorded with wrist_crop {have}, this sweep asks for "
                          f"{want}; give the sweep another --out")

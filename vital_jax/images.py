@@ -14,7 +14,10 @@ def resize(frames: np.ndarray, size: int, interpolation: int) -> np.ndarray:
     return np.stack([cv2.resize(f, (size, size), interpolation=interpolation) for f in frames])
 
 
-def square_resize(frames: np.ndarray, size: int, interpolation: int, crop=(1.0, 0.0)) -> np.ndarray:
+WHOLE_FRAME = (1.0, 0.0)  # the (side, down) crop that keeps all of the square (`crop_fraction`)
+
+
+def square_resize(frames: np.ndarray, size: int, interpolation: int, crop=WHOLE_FRAME) -> np.ndarray:
     """(T, H, W[, C]) frames centre-cropped to (T, S, S[, C]), S = min(H, W), then resized to `size` px.
 
     `crop` = (side, down) keeps, of that square, the square `side` times its side centred `down` times its side
@@ -24,11 +27,9 @@ def square_resize(frames: np.ndarray, size: int, interpolation: int, crop=(1.0, 
     square = min(height, width)
     top, left = (height - square) // 2, (width - square) // 2
     side, down = crop_fraction(crop)
-    if (side, down) != (1.0, 0.0):
-        kept = int(round(side * square))
-        top += int(round((0.5 + down - 0.5 * side) * square))
-        left += int(round(0.5 * (1.0 - side) * square))
-        square = kept
+    top += int(round((0.5 + down - 0.5 * side) * square))
+    left += int(round(0.5 * (1.0 - side) * square))
+    square = int(round(side * square))
     frames = frames[:, top: top + square, left: left + square]
     return frames if square == size else resize(frames, size, interpolation)
 

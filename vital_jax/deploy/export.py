@@ -22,7 +22,7 @@ from vital_jax.deploy.aot import ACT_FILE, export_act, observation_example
 from vital_jax.deploy.format import (BASE_PARAMS, FORMAT_VERSION, POLICY_JSON, RESIDUAL_PARAMS, ExportError,
                                      save_params)
 from vital_jax.deploy.onnx_act import ONNX_FILE, OPSET, export_onnx_act
-from vital_jax.images import crop_fraction
+from vital_jax.images import WHOLE_FRAME, crop_fraction
 from vital_jax.policy.ensemble import DEFAULT_M
 from vital_jax.policy.load import load_policy, make_actor
 
@@ -62,7 +62,7 @@ def action_spec(metadata: dict) -> dict:
 
 def export_policy(out_dir: Path, config: bc.BCConfig, params, normaliser: Normaliser, actions: dict, task: str,
                   residual: ResidualPart | None = None, source: dict | None = None, onnx: bool | None = None,
-                  wrist_crop=(1.0, 0.0)) -> Path:
+                  wrist_crop=WHOLE_FRAME) -> Path:
     """Writes a policy directory; returns the path of its policy.json.
 
     Args:
@@ -159,4 +159,4 @@ def export_run(run_dir: Path, out_dir: Path, onnx: bool | None = None) -> Path:
     return export_policy(out_dir, policy.bc_config, policy.bc_params, jax.device_get(policy.normaliser),
                          action_spec(policy.dataset), policy.task, residual_part,
                          source={"run": str(policy.run_dir), "checkpoint_step": policy.checkpoint_step}, onnx=onnx,
-                         wrist_crop=policy.env.get("wrist_crop", (1.0, 0.0)))
+                         wrist_crop=policy.env.get("wrist_crop", WHOLE_FRAME))

@@ -56,7 +56,7 @@ from vital_jax.deploy.names import RUNTIMES
 from vital_jax.deploy.onnx_act import INTRA_OP_THREADS, load_onnx_act
 from vital_jax.deploy.safety import (BadObservation, NotCalibrated, RepeatDetector, SafetyConfig, SafetyStop,
                                      check_image, check_tactile, tactile_magnitude)
-from vital_jax.images import crop_fraction, square_resize
+from vital_jax.images import WHOLE_FRAME, crop_fraction, square_resize
 from vital_jax.policy.load import make_actor
 
 # How `act` runs the network. "jit" needs no artefact: it traces the actor at load.
@@ -91,7 +91,7 @@ class Policy:
         self.action_high = np.asarray(spec["action"]["high"], np.float32)
         self.baseline_readings = int(spec["observation"]["tactile"]["baseline_readings"])
         try:  # exports from before the crop show the whole frame
-            self.wrist_crop = crop_fraction(spec["observation"]["wrist_rgb"].get("crop", (1.0, 0.0)))
+            self.wrist_crop = crop_fraction(spec["observation"]["wrist_rgb"].get("crop", WHOLE_FRAME))
         except (TypeError, ValueError) as error:
             raise ExportError(f"{directory}: observation.wrist_rgb.crop: {error}") from None
         # An RL export is the final ViTaL (or RLPD) policy: base + residual, as the simulator evaluates it.

@@ -30,7 +30,7 @@ from mujoco.mjx.warp import render_context as mjx_render_context
 import warp as wp
 
 from vital_jax import parallel, spaces
-from vital_jax.images import crop_fraction
+from vital_jax.images import WHOLE_FRAME, crop_fraction
 from vital_jax.envs import tactile
 
 # Warp logs every kernel module it loads; keep warnings, drop the chatter.
@@ -97,7 +97,8 @@ class EnvConfig:
         middle (rows 0.36-0.83, columns 0.36-0.64 of the frame over the usb demonstrations; (0.5, 0.125) keeps
         rows 0.375-0.875 and columns 0.25-0.75), and the upper
         third is fingers and backdrop. On the robot the bridge crops the same square of its camera's frame
-        (`vital_jax.images.square_resize`). Off in both presets (README "Physics": what a crop does).
+        (`vital_jax.images.square_resize`). Off in both presets (README "Using the simulator"; what it does for the
+        policies: "What the 128 px gain is not").
       workspace_low, workspace_high: bounds of the target, world frame, metres.
       gripper_open, gripper_closed: finger joint targets, metres.
       success_bonus: reward on success; dense_scale: weight of the negative L1 tool-goal distance (1/m).
@@ -118,7 +119,7 @@ class EnvConfig:
     max_lead: float = 0.0012
     max_yaw_lead: float = 0.12
     max_force_z: float = 0.0
-    wrist_crop: tuple[float, float] = (1.0, 0.0)
+    wrist_crop: tuple[float, float] = WHOLE_FRAME
     workspace_low: tuple[float, float, float] = (-0.45, -0.45, 0.085)
     workspace_high: tuple[float, float, float] = (0.45, 0.45, 0.45)
     gripper_open: float = 0.03
@@ -201,7 +202,7 @@ class VisuotactileEnv:
             z = m.actuator("hand/hand_z").id
             m.actuator_forcelimited[z] = 1
             m.actuator_forcerange[z] = (-config.max_force_z, config.max_force_z)
-        if tuple(config.wrist_crop) != (1.0, 0.0):
+        if tuple(config.wrist_crop) != WHOLE_FRAME:  # the whole frame keeps its field-of-view rays, bit for bit
             _crop_camera(m, "hand/wrist", config.wrist_crop)
         self.substeps = int(round(1.0 / (config.control_hz * m.opt.timestep)))
         if abs(self.substeps * m.opt.timestep * config.control_hz - 1.0) > 1e-3:
