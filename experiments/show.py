@@ -6,7 +6,9 @@ few resets, the wrist view (RGB | segmentation) and the third-person view.
 
 It simulates --worlds expert episodes and shows the one whose skin felt the most before the end (a USB
 plug that drops straight into the port touches nothing until the bottom). First contact is the first step
-whose largest baseline-subtracted tactile channel exceeds --contact-uT.
+whose largest baseline-subtracted tactile channel exceeds --contact-uT. With --wrist-crop the wrist images
+are those of that EnvConfig.wrist_crop. summary.json also holds, per setting, the share of the wrist view's
+pixels of each segmentation class at reset, over --count-worlds resets (what a setting changes in view).
 """
 
 from __future__ import annotations
@@ -61,17 +63,24 @@ def tactile_plot(tactile: np.ndarray, marks: dict[str, int], path: Path) -> None
     plt.close(fig)
 
 
-def settings_sheet(task: str, preset: str, seed: int, worlds: int, path: Path) -> None:
-    """One row per setting: the wrist view (RGB | segmentation) and the third-person view of `worlds` resets."""
+def settings_sheet(task: str, config, seed: int, worlds: int, count_worlds: int, path: Path) -> dict:
+    """One row per setting: the wrist view (RGB | segmentation) and the third-person view of the first `worlds`
+    of `count_worlds` resets; returns per setting the share of the wrist pixels of each segmentation class
+    over all `count_worlds` resets."""
     import cv2
     import jax
-    from vital_jax.envs import Batched, SETTINGS, env_preset, registry
+    from vital_jax.envs import Batched, SETTINGS, registry
+    from vital_jax.envs.world import Semantic
 
-    config = dataclasses.replace(env_preset(preset), third_person_size=128)
-    rows = []
+    if not 1 <= worlds <= count_worlds:
+        raise ValueError(f"--sheet-worlds {worlds} must be between 1 and --count-worlds {count_worlds}")
+    config = dataclasses.replace(config, third_person_size=128)
+    rows, shares = [], {}
     for setting in SETTINGS:
-        env = Batched(registry.load(task, config, worlds, setting))
-        state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed), worlds))
+        env = Batched(registry.load(task, config, count_worlds, setting))
+        state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(seed), count_worlds))
+        seg = np.asarray(state.obs["wrist_seg"])
+        shares[setting] = {c.name: round(float(np.mean(seg == c)), 4) for c in Semantic}
         tiles = []
         for world in range(worlds):
             wrist = frame_picture(np.asarray(state.obs["wrist_rgb"][world]), np.asarray(state.obs["wrist_seg"][world]),
@@ -82,6 +91,7 @@ def settings_sheet(task: str, preset: str, seed: int, worlds: int, path: Path) -
         cv2.putText(label, setting, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
         rows.append(np.concatenate([label, row]))
     cv2.imwrite(str(path), np.concatenate(rows))
+    return shares
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,6 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--contact-uT", type=float, default=20.0)
     parser.add_argument("--worlds", type=int, default=4)
     parser.add_argument("--sheet-worlds", type=int, default=3, help="resets per setting on the contact sheet")
+    parser.add_argument("--count-worlds", type=int, default=32,
+                        help="resets per setting the wrist view's class shares are counted over")
+    parser.add_argument("--wrist-crop", type=float, nargs=2, default=None, metavar=("SIDE", "DOWN"),
+                        help="the square of the wrist camera's frame its images show (EnvConfig.wrist_crop)")
     return parser
 
 
@@ -106,7 +120,8 @@ def main() -> None:
     from vital_jax.envs.rollout import jit_rollout, split_episodes
 
     log = setup_logging()
-    env, act, num_steps = expert_env(args.task, args.preset, args.worlds, args.image_size)
+    env, act, num_steps = expert_env(args.task, args.preset, args.worlds, args.image_size,
+                                     wrist_crop=None if args.wrist_crop is None else tuple(args.wrist_crop))
     episodes = split_episodes(jit_rollout(env, act, experts.init, jax.random.PRNGKey(args.seed), num_steps))
     episode = max(episodes, key=lambda e: (e["success"], np.abs(e["tactile"][:-1]).max()))
     tactile = episode["tactile"]
@@ -122,10 +137,14 @@ def main() -> None:
         cv2.imwrite(str(args.out / f"wrist_{label}.png"),
                     frame_picture(episode["wrist_rgb"][step], episode["wrist_seg"][step], scale))
     tactile_plot(tactile, {k: v for k, v in marks.items() if v is not None}, args.out / "tactile.png")
-    write_json(args.out / "summary.json", {"task": args.task, "success": episode["success"],
-                                          "length_s": episode["length"] / EXPERT_HZ, "frames": marks,
-                                          "max_tactile_uT": float(np.abs(tactile).max())})
-    settings_sheet(args.task, args.preset, args.seed, args.sheet_worlds, args.out / "settings.png")
+    from vital_jax.envs import env_preset
+    policy_rate = dataclasses.replace(env.config, control_hz=env_preset(args.preset).control_hz)
+    shares = settings_sheet(args.task, policy_rate, args.seed, args.sheet_worlds, args.count_worlds,
+                            args.out / "settings.png")
+    write_json(args.out / "summary.json", {"task": args.task, "wrist_crop": list(env.config.wrist_crop),
+                                          "success": episode["success"], "length_s": episode["length"] / EXPERT_HZ,
+                                          "frames": marks, "max_tactile_uT": float(np.abs(tactile).max()),
+                                          "wrist_class_share": shares})
     log.info("wrote %s (success=%s, contact at step %s)", args.out, episode["success"], marks["contact"])
 
 
