@@ -22,7 +22,9 @@ tables.md (the paper's numbers beside ours: the mean over seeds, the min-max and
 over the pooled episodes) with the paper's four claims tested and each residual set against its base start
 by start, results.md (the same compactly, a table per task; with --readme FILE also spliced into FILE's
 generated block, as the README's results section is), and curves.png (online success per seed of ViTaL
-and RLPD). --report writes them from what exists and runs nothing.
+and RLPD). --report writes them from what exists and runs nothing. --against OTHER/tables.json (another
+sweep's, e.g. another world's) also writes against.md: each cell both hold, over the seeds both evaluated,
+ours against theirs start by start (`against`).
 """
 
 from __future__ import annotations
@@ -445,6 +447,48 @@ def against_base(rows: list[dict]) -> list[str]:
     return out or ["not measured yet"]
 
 
+def against(rows: list[dict], other: list[dict]) -> list[str]:
+    """Each cell (task, method, setting, reach) of `rows` that `other` (another sweep's tables.json records)
+    also has, over the seeds both evaluated: our pooled successes against theirs and, where both kept each
+    episode's outcome from the same starts, the starts only ours succeeded from, those only theirs did and the
+    sign test's p, pooled and per seed (won/lost). A cell with no seed in common is left out."""
+    theirs = {(r["task"], r["method"], r["setting"], r["reach"], r["seed"]): r for r in other}
+    cells_ = sorted({(r["task"], r["method"], r["setting"], r["reach"]) for r in rows},
+                    key=lambda c: (c[0], c[1], SETTINGS.index(c[2:])))  # per task and method, the tables' order
+    out = []
+    for task, method, setting, reach in cells_:
+        pairs = [(ours, theirs[key]) for ours in evaluations(rows, task=task, method=method, setting=setting,
+                                                             reach=reach)
+                 if (key := (task, method, setting, reach, ours["seed"])) in theirs]
+        if not pairs:
+            continue
+        pairs.sort(key=lambda pair: pair[0]["seed"])
+        pooled = [f"{sum(pair[side]['successes'] for pair in pairs)}/{sum(pair[side]['episodes'] for pair in pairs)}"
+                  for side in (0, 1)]
+        text = (f"{task} {NAMES[method]} {setting}{' (' + reach + ')' if reach else ''}: {pooled[0]} against "
+                f"{pooled[1]} (seeds {' '.join(str(a['seed']) for a, _ in pairs)})")
+        split = [paired(a.get("outcomes"), b.get("outcomes")) for a, b in pairs]
+        if all(s is not None for s in split):
+            won, lost = sum(s[0] for s in split), sum(s[1] for s in split)
+            text += (f"; starts won {won}, lost {lost}, p = {sign_test(won, lost):.2g} ("
+                     + ", ".join(f"seed {a['seed']} {s[0]}/{s[1]}" for (a, _), s in zip(pairs, split)) + ")")
+        out.append(text)
+    return out
+
+
+def read_records(path: Path) -> list[dict]:
+    """A tables.json's records, checked for the fields `against` reads (a ValueError names the file and what
+    is wrong)."""
+    try:
+        rows = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise ValueError(f"--against {path}: cannot read it as JSON ({error})") from None
+    fields = ("task", "method", "setting", "reach", "seed", "episodes", "successes")
+    if not isinstance(rows, list) or not all(isinstance(r, dict) and all(f in r for f in fields) for r in rows):
+        raise ValueError(f"--against {path}: not a tables.json (a list of records with {', '.join(fields)})")
+    return rows
+
+
 def verdict(gaps: list[float], held: float, mixed: float) -> str:
     """held: the mean gap >= `held` and no task below `mixed`; mixed: some task >= `held` or the mean >= `mixed`."""
     mean = sum(gaps) / len(gaps)
@@ -668,6 +712,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--plan", action="store_true", help="print the jobs and what is done, run nothing")
     parser.add_argument("--report", action="store_true",
                         help="write the tables, curves and results from the evaluations so far, run nothing")
+    parser.add_argument("--against", type=Path, default=None, metavar="TABLES_JSON",
+                        help="also write against.md: each cell against another sweep's (its tables.json), start "
+                             "by start")
     parser.add_argument("--readme", type=Path, default=None,
                         help="also regenerate this README's results block (between its paper_tables.py markers)")
     return parser
@@ -687,6 +734,7 @@ def main() -> None:
     results = args.out if args.results is None else args.results
     keep_online(args.out, results, args.tasks, args.seeds)  # runs that finished before their curve was kept
     try:
+        other = None if args.against is None else read_records(args.against)
         jobs = plan(args.out, args.tasks, args.seeds, args.tables, args.preset, args.episodes, args.rows, results,
                     args.wrist_crop)
     except ValueError as error:
@@ -710,6 +758,12 @@ def main() -> None:
         (results / "results.md").write_text(compact)
         if args.readme is not None:
             splice_readme(args.readme, compact)
+        if other is not None:
+            (results / "against.md").write_text(
+                f"# This sweep's cells against {args.against}'s\n\nOurs against theirs over the seeds both "
+                "evaluated; where both kept each episode's outcome (the same starts), the starts only ours "
+                "succeeded from (won), only theirs (lost), and the exact sign test's two-sided p.\n\n"
+                + "".join(f"- {line}\n" for line in against(rows, other)))
         if (job is None or job.kind in ("rl", "rlpd")) and curves(results, args.tasks, args.seeds,
                                                                  results / "curves.png"):
             log.info("wrote %s", results / "curves.png")
@@ -717,8 +771,9 @@ def main() -> None:
     if not args.report:
         execute(jobs, args.out / "logs", log, after=write_tables)
     write_tables()
-    log.info("wrote %s, %s and %s%s", results / "tables.md", results / "tables.json", results / "results.md",
-             f" and {args.readme}'s results" if args.readme else "")
+    log.info("wrote %s, %s and %s%s%s", results / "tables.md", results / "tables.json", results / "results.md",
+             f" and {args.readme}'s results" if args.readme else "",
+             f" and {results / 'against.md'}" if other is not None else "")
 
 
 if __name__ == "__main__":

@@ -280,6 +280,33 @@ def test_residual_and_base_are_paired_start_by_start_with_an_exact_sign_test(tmp
         paper_tables.splice_readme(readme, text)
 
 
+def test_a_sweep_is_set_against_another_start_by_start_over_the_seeds_both_have(tmp_path):
+    def record(method, seed, outcomes, setting="in_domain", reach=None, table=1):
+        return {"table": table, "task": "usb", "method": method, "setting": setting, "reach": reach, "seed": seed,
+                "episodes": len(outcomes), "successes": sum(outcomes), "outcomes": outcomes}
+
+    ours = [record("vital", 0, [1, 1, 0, 0]), record("vital", 1, [1, 1, 1, 0]), record("vital", 2, [1, 1, 1, 1]),
+            record("vital", 0, [1, 1, 0, 0], table=4),  # Table 4 shares Table 1's evaluation: counted once
+            record("vital", 0, [0, 1], "far", "learned"), record("baku", 0, [1, 0])]
+    theirs = [record("vital", 0, [0, 1, 0, 0]), record("vital", 1, [0, 0, 0, 1]),  # no seed 2: left out
+              {**record("vital", 0, [1, 0], "far", "learned"), "outcomes": None}]  # rates only
+    assert paper_tables.against(ours, theirs) == [
+        # seed 0: won 1 (the first start), lost 0; seed 1: won 3, lost 1; pooled 4 / 1: p = 2 (1 + 5) / 32
+        "usb ViTaL in_domain: 5/8 against 2/8 (seeds 0 1); starts won 4, lost 1, p = 0.38 (seed 0 1/0, "
+        "seed 1 3/1)",
+        "usb ViTaL far (learned): 1/2 against 1/2 (seeds 0)"]
+    assert paper_tables.sign_test(4, 1) == pytest.approx(2 * 6 / 32)
+    assert paper_tables.against(ours, []) == []
+    good = tmp_path / "tables.json"
+    good.write_text(json.dumps(theirs))
+    assert paper_tables.read_records(good) == theirs
+    for text, match in [("{not json", "cannot read it as JSON"), (json.dumps({"task": "usb"}), "not a tables.json"),
+                        (json.dumps([{"task": "usb", "seed": 0}]), "not a tables.json")]:
+        good.write_text(text)
+        with pytest.raises(ValueError, match=f"--against .*tables.json: {match}"):
+            paper_tables.read_records(good)
+
+
 def test_perturb_refuses_bad_axes_and_a_bad_noise_before_any_work(tmp_path):
     """experiments/perturb.py names what is wrong: axes other than x, y, z and a noise std <= 0, before it
     loads anything (and writes nothing)."""
