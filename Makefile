@@ -118,10 +118,12 @@ SEEDS ?= 0 1 2
 TABLES ?= 1 2 3 4 5
 METHODS ?=
 RESULTS ?=
+AGAINST ?=
 paper: install
 	$(PY) experiments/paper_tables.py --out runs/paper --preset $(PRESET) --tasks $(TASKS) --seeds $(SEEDS) \
 	    --tables $(TABLES) --episodes $(EVAL_EPISODES) $(if $(strip $(METHODS)),--rows $(METHODS)) \
-	    $(if $(strip $(RESULTS)),--results $(RESULTS)) $(if $(strip $(WRIST_CROP)),--wrist-crop $(WRIST_CROP))
+	    $(if $(strip $(RESULTS)),--results $(RESULTS)) $(if $(strip $(WRIST_CROP)),--wrist-crop $(WRIST_CROP)) \
+	    $(if $(strip $(AGAINST)),--against $(AGAINST))
 
 $(RUN)/report.md: $(EVALS)
 	$(PY) experiments/report.py --run $(RUN) --preset $(PRESET) --timed
