@@ -83,8 +83,7 @@ def settings_sheet(task: str, config, seed: int, worlds: int, count_worlds: int,
         shares[setting] = {c.name: round(float(np.mean(seg == c)), 4) for c in Semantic}
         tiles = []
         for world in range(worlds):
-            wrist = frame_picture(np.asarray(state.obs["wrist_rgb"][world]), np.asarray(state.obs["wrist_seg"][world]),
-                                  128 // config.image_size)
+            wrist = frame_picture(np.asarray(state.obs["wrist_rgb"][world]), seg[world], 128 // config.image_size)
             tiles += [wrist, np.asarray(state.obs["third_rgb"][world])[..., ::-1]]
         row = np.concatenate(tiles, axis=1)
         label = np.full((18, row.shape[1], 3), 255, np.uint8)
@@ -116,7 +115,7 @@ def main() -> None:
     import cv2
     import jax
     from vital_jax.data import write_json
-    from vital_jax.envs import experts
+    from vital_jax.envs import env_preset, experts
     from vital_jax.envs.rollout import jit_rollout, split_episodes
 
     log = setup_logging()
@@ -137,7 +136,6 @@ def main() -> None:
         cv2.imwrite(str(args.out / f"wrist_{label}.png"),
                     frame_picture(episode["wrist_rgb"][step], episode["wrist_seg"][step], scale))
     tactile_plot(tactile, {k: v for k, v in marks.items() if v is not None}, args.out / "tactile.png")
-    from vital_jax.envs import env_preset
     policy_rate = dataclasses.replace(env.config, control_hz=env_preset(args.preset).control_hz)
     shares = settings_sheet(args.task, policy_rate, args.seed, args.sheet_worlds, args.count_worlds,
                             args.out / "settings.png")
